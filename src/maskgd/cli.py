@@ -1,0 +1,77 @@
+"""The ``maskgd`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from maskgd.data import DatasetError, read_dataset
+from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate
+
+
+def _synthesize(args: argparse.Namespace) -> int:
+    config = SyntheticConfig(
+        images=args.images,
+        seed=args.seed,
+        background=args.background,
+        images_per_object=args.images_per_object,
+        depth_format=args.depth_format,
+        workers=args.workers,
+    )
+    summary = generate(args.out_dir, config)
+    print(
+        f"{summary['images']} images of {summary['objects']} objects, "
+        f"{summary['positive_rectangles']} positive and {summary['negative_rectangles']} negative rectangles "
+        f"in {args.out_dir}"
+    )
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    dataset = read_dataset(args.root, args.format)
+    if args.verify:
+        dataset.verify()
+    print(json.dumps(dataset.summary(), indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="maskgd", description="Mask-GD: segmentation-based robotic grasp detection")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    synthesize = commands.add_parser("synthesize", help="write a synthetic dataset in the Cornell layout")
+    synthesize.add_argument("out_dir", type=Path)
+    synthesize.add_argument("--images", type=int, default=500)
+    synthesize.add_argument("--seed", type=int, default=0)
+    synthesize.add_argument("--background", choices=BACKGROUND_FAMILIES, default="plain")
+    synthesize.add_argument("--images-per-object", type=int, default=5)
+    synthesize.add_argument(
+        "--depth-format",
+        choices=("tiff", "pcd"),
+        default="tiff",
+        help="depth as pcdXXXXd.tiff images or as Cornell point clouds pcdXXXX.txt",
+    )
+    synthesize.add_argument("--workers", type=int, default=1, help="processes; the output is the same for any number")
+    synthesize.set_defaults(run=_synthesize)
+
+    inspect = commands.add_parser("inspect", help="index a dataset folder and print what the reader found")
+    inspect.add_argument("root", type=Path)
+    inspect.add_argument("--format", choices=("cornell", "jacquard"), default="cornell")
+    inspect.add_argument("--verify", action="store_true", help="also decode every image")
+    inspect.set_defaults(run=_inspect)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (DatasetError, FileExistsError, ValueError) as error:
+        print(f"maskgd {args.command}: {error}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

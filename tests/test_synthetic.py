@@ -1,0 +1,85 @@
+import hashlib
+
+import numpy as np
+import pytest
+
+from conftest import SMALL_SYNTHETIC
+from maskgd.cli import main as cli
+from maskgd.data import read_cornell
+from maskgd.data.synthetic import SHAPES, SyntheticConfig, generate, make_object
+from maskgd.metrics import rectangle_match
+from test_jacquard import fingers_on_mask
+
+
+def digest(root):
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+def test_same_seed_same_bytes_for_any_worker_count(synthetic_root, tmp_path):
+    generate(tmp_path / "again", SyntheticConfig(**{**SMALL_SYNTHETIC.__dict__, "workers": 2}))
+    assert digest(tmp_path / "again") == digest(synthetic_root)
+    generate(tmp_path / "other", SyntheticConfig(**{**SMALL_SYNTHETIC.__dict__, "seed": SMALL_SYNTHETIC.seed + 1}))
+    assert digest(tmp_path / "other")["01/pcd0100r.png"] != digest(synthetic_root)["01/pcd0100r.png"]
+
+
+def test_other_background_family_keeps_objects_poses_and_grasps(synthetic_root, tmp_path):
+    generate(tmp_path / "clutter", SyntheticConfig(**{**SMALL_SYNTHETIC.__dict__, "background": "clutter"}))
+    plain, clutter = read_cornell(synthetic_root), read_cornell(tmp_path / "clutter")
+    assert plain.sample_ids == clutter.sample_ids
+    for a, b in zip(plain, clutter, strict=True):
+        assert a.object_id == b.object_id
+        np.testing.assert_array_equal(a.mask, b.mask)
+        assert a.grasps == b.grasps and a.negatives == b.negatives
+        background = ~a.mask
+        assert np.abs(a.rgb[background].astype(int) - b.rgb[background]).mean() > 20
+
+
+def test_grasps_are_geometrically_valid(synthetic_root):
+    config = SMALL_SYNTHETIC
+    for sample in read_cornell(synthetic_root):
+        assert 2 <= len(sample.grasps) <= config.max_grasps
+        for grasp in sample.grasps:
+            assert sample.mask[int(grasp.y), int(grasp.x)], "grasp centre off the object"
+            assert grasp.w <= config.max_opening
+            assert config.jaw_size[0] <= grasp.h <= config.jaw_size[1]
+        assert fingers_on_mask(sample.mask, sample.grasps) == 0.0, "a finger lands on the object"
+        for negative in sample.negatives:
+            assert not rectangle_match(negative, sample.grasps)
+
+
+def test_objects_recur_in_several_poses_and_shapes_vary():
+    config = SyntheticConfig(images=70)
+    shapes = {make_object(config, i).shape for i in range(config.objects)}
+    assert shapes == set(SHAPES)
+
+
+def test_scene_content_is_plausible(synthetic_root):
+    sample = read_cornell(synthetic_root)[0]
+    object_depth = np.median(sample.depth[sample.mask])
+    table_depth = np.median(sample.depth[~sample.mask])
+    assert 0.02 <= table_depth - object_depth <= 0.08  # objects stand 2-8 cm above the table
+    assert sample.rgb[sample.mask].mean(axis=0).max() < 250  # never pure white: that means background
+    # The empty-table image matches the scene away from the object.
+    away = ~sample.mask
+    assert np.abs(sample.rgb[away].astype(int) - sample.background[away]).mean() < 20
+
+
+def test_cli_synthesize_and_inspect(tmp_path, capsys):
+    assert cli(["synthesize", str(tmp_path / "out"), "--images", "3", "--images-per-object", "1", "--seed", "5"]) == 0
+    assert "3 images of 3 objects" in capsys.readouterr().out
+    assert cli(["inspect", str(tmp_path / "out"), "--verify"]) == 0
+    assert '"samples": 3' in capsys.readouterr().out
+    assert cli(["synthesize", str(tmp_path / "out"), "--images", "3"]) == 1
+    assert "not empty" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "bad", [{"background": "beach"}, {"images": 0}, {"depth_format": "png"}, {"first_image_id": 9999}]
+)
+def test_bad_configs_are_refused(bad):
+    with pytest.raises(ValueError):
+        SyntheticConfig(**bad)
