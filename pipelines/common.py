@@ -1,0 +1,23 @@
+"""What every stage script shares: reading params.yaml."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+
+def load_params() -> dict:
+    """params.yaml of the working copy the stage runs in (it differs from ROOT's in experiments)."""
+    return yaml.safe_load(Path("params.yaml").read_text())
+
+
+def dataset_params(params: dict) -> tuple[str, dict]:
+    """The name and entry of the dataset the pipeline runs on (``dataset`` selects a ``datasets`` key)."""
+    name = params["dataset"]
+    try:
+        return name, params["datasets"][name]
+    except KeyError:
+        raise SystemExit(
+            f"params.yaml: dataset {name!r} is not a key of 'datasets' ({sorted(params['datasets'])})"
+        ) from None
