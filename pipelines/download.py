@@ -6,9 +6,10 @@ import json
 import sys
 from pathlib import Path
 
-from common import dataset_params, load_params
 from maskgd.data.download import DatasetSource, DownloadError, fetch_dataset
 from maskgd.data.sample import DatasetError
+
+from common import dataset_params, load_params
 
 
 def main() -> int:

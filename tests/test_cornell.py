@@ -4,12 +4,13 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import SMALL_SYNTHETIC
 from maskgd.data import DatasetError, read_cornell
 from maskgd.data.cornell import read_point_cloud_depth, read_rectangles, write_point_cloud, write_rectangles
 from maskgd.data.images import write_depth
 from maskgd.data.synthetic import SyntheticConfig, generate
 from maskgd.grasp import Grasp
+
+from conftest import SMALL_SYNTHETIC
 
 
 @pytest.fixture

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import SMALL_SYNTHETIC
 from maskgd.data import DatasetError
 from maskgd.data.download import DatasetSource, DownloadError, RemoteFile, download, fetch_dataset, sha256_of
+
+from conftest import SMALL_SYNTHETIC
 
 
 class RangeHandler(http.server.SimpleHTTPRequestHandler):

@@ -3,11 +3,12 @@ import hashlib
 import numpy as np
 import pytest
 
-from conftest import SMALL_SYNTHETIC
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, generate, make_object
 from maskgd.metrics import rectangle_match
+
+from conftest import SMALL_SYNTHETIC
 from test_jacquard import fingers_on_mask
 
 
