@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import yaml
@@ -21,3 +22,9 @@ def dataset_params(params: dict) -> tuple[str, dict]:
         raise SystemExit(
             f"params.yaml: dataset {name!r} is not a key of 'datasets' ({sorted(params['datasets'])})"
         ) from None
+
+
+def write_json(path: str | Path, content: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(content, indent=2) + "\n")

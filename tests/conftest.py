@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,8 @@ import pytest
 from maskgd.data.synthetic import SyntheticConfig, generate
 
 REPO = Path(__file__).resolve().parents[1]
-REALDATA = REPO.parent / "shared" / "realdata"
+# shared/ lies beside the repository (in CI too); MASKGD_REALDATA points elsewhere.
+REALDATA = Path(os.environ.get("MASKGD_REALDATA", REPO.parent / "shared" / "realdata"))
 JACQUARD_SAMPLES = REALDATA / "jacquard_samples_SteveHao74_ggcnn_shahao" / "Jacquard_Samples"
 CORNELL_FRAMES = REALDATA / "cornell_ivalab_grasp_annotation_tool" / "data"
 

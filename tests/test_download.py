@@ -63,10 +63,7 @@ def test_synthetic_source_writes_dataset_and_manifest(tmp_path):
     params = {
         "source": "synthetic",
         "format": "cornell",
-        "images": 4,
-        "images_per_object": 2,
-        "seed": 1,
-        "backgrounds": 1,
+        "synthetic": {"images": 4, "images_per_object": 2, "seed": 1, "backgrounds": 1},
     }
     manifest = fetch_dataset(DatasetSource.from_params(params), tmp_path / "raw" / "synthetic", tmp_path / "dl")
     assert (tmp_path / "raw" / "synthetic" / "01" / "pcd0103r.png").exists()
@@ -157,6 +154,7 @@ def test_corrupt_sample_stops_or_is_skipped_and_listed(synthetic_root, tmp_path)
         ({"source": "path"}, "needs 'path'"),
         ({"source": "url", "files": []}, "needs 'files'"),
         ({"source": "synthetic", "format": "jacquard"}, "cornell format"),
+        ({"source": "path", "path": "x", "imgaes": 3}, "unknown dataset keys"),
     ],
 )
 def test_bad_source_params(params, message):

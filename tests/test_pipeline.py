@@ -30,14 +30,22 @@ def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
 def project(tmp_path) -> Path:
     """A git + DVC copy of the repository's tracked files, with tiny parameters."""
     copy = tmp_path / "project"
-    tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    tracked = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     for name in tracked:
         if (REPO / name).is_file() and not name.startswith("data/raw/"):
             (copy / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO / name, copy / name)
     (copy / "dvc.lock").unlink(missing_ok=True)
     params = yaml.safe_load((copy / "params.yaml").read_text())
-    params["datasets"]["synthetic"].update(images=6, images_per_object=2, backgrounds=2, workers=1)
+    params["datasets"]["synthetic"]["synthetic"].update(images=10, images_per_object=2, backgrounds=2, workers=1)
+    params["mask_label"]["workers"] = params["augment"]["workers"] = 1
+    params["augment"]["copies"] = 2
     (copy / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     run(["git", "init", "-q"], copy)
     run(["git", "add", "-A"], copy)
@@ -45,13 +53,51 @@ def project(tmp_path) -> Path:
     return copy
 
 
-def test_dvc_repro_download_then_nothing_to_do(project):
-    run([sys.executable, "-m", "dvc", "repro", "download"], project)
+def dvc(project: Path, *args: str) -> str:
+    return run([sys.executable, "-m", "dvc", *args], project).stdout
+
+
+def set_param(project: Path, dotted: str, value) -> None:
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    *parents, key = dotted.split(".")
+    node = params
+    for parent in parents:
+        node = node[parent]
+    node[key] = value
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+
+def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
+    dvc(project, "repro", "augment")
     manifest = json.loads((project / "data/raw/synthetic.manifest.json").read_text())
-    assert manifest["samples"] == 6 and manifest["objects"] == 3
-    assert (project / "data/raw/synthetic/01/pcd0105r.png").exists()
-    second = run([sys.executable, "-m", "dvc", "repro", "download"], project)
-    assert "didn't change, skipping" in second.stdout or "up to date" in second.stdout
+    assert manifest["samples"] == 10 and manifest["objects"] == 5
+    quality = json.loads((project / "metrics/mask_label.json").read_text())
+    assert quality["measured"] == 10 and quality["mean_iou"] >= 0.9
+    split = json.loads((project / "data/splits/synthetic/split.json").read_text())
+    assert split["protocol"] == "joint" and split["test"]["object_wise"] and split["train"]
+    shifted = sorted(p.name for p in (project / "data/splits/synthetic/background_shift").rglob("pcd*r.png"))
+    assert shifted == sorted(f"pcd{int(i):04d}r.png" for ids in split["test"].values() for i in ids)
+    train = json.loads((project / "data/prepared/synthetic/train/index.json").read_text())
+    assert len(train) == 2 * len(split["train"])
+
+    assert "didn't change" in dvc(project, "repro", "augment")
+    assert not any("Running stage" in line for line in dvc(project, "repro", "augment").splitlines())
+    set_param(project, "augment.copies", 3)
+    rerun = dvc(project, "repro", "augment")
+    assert "Running stage 'augment'" in rerun and "Running stage 'split'" not in rerun
+    assert len(json.loads((project / "data/prepared/synthetic/train/index.json").read_text())) == 3 * len(
+        split["train"]
+    )
+
+
+def test_data_versions_push_to_and_pull_from_a_remote(project, tmp_path):
+    dvc(project, "repro", "download")
+    dvc(project, "remote", "add", "-d", "local", str(tmp_path / "remote"))
+    dvc(project, "push")
+    shutil.rmtree(project / "data/raw/synthetic")
+    shutil.rmtree(project / ".dvc/cache")
+    dvc(project, "pull", "download")
+    assert len(list((project / "data/raw/synthetic").rglob("pcd*r.png"))) == 10
 
 
 def test_switching_dataset_is_one_parameter(project, jacquard_root):

@@ -53,15 +53,19 @@ class DatasetSource:
 
     @classmethod
     def from_params(cls, params: dict) -> DatasetSource:
-        params = dict(params)
-        source = params.pop("source", None)
+        """From a ``datasets`` entry; keys that other stages read (``masks``, ``depth_range_m``,
+        ``crop``) are passed over, unknown ones refused."""
+        unknown = set(params) - {"source", "format", "path", "files", "synthetic", "masks", "depth_range_m", "crop"}
+        if unknown:
+            raise ValueError(f"unknown dataset keys {sorted(unknown)}")
+        source = params.get("source")
         if source not in SOURCES:
             raise ValueError(f"dataset source must be one of {SOURCES}, got {source!r}")
-        data_format = params.pop("format", "cornell")
+        data_format = params.get("format", "cornell")
         if source == "synthetic":
             if data_format != "cornell":
                 raise ValueError("the synthetic dataset is written in the cornell format")
-            return cls(source, data_format, synthetic=SyntheticConfig(**params))
+            return cls(source, data_format, synthetic=SyntheticConfig(**params.get("synthetic", {})))
         if source == "path":
             if not params.get("path"):
                 raise ValueError("a 'path' source needs 'path': a local folder or archive")

@@ -22,6 +22,7 @@ Same seed, same bytes: every image draws from its own ``numpy`` generator seeded
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -221,10 +222,10 @@ def make_background(config: SyntheticConfig, background_id: int) -> tuple[np.nda
     image = first + grain[..., None] * (second - first)
     distractors = []
     for _ in range(int(rng.integers(4, 9))):
-        # Along the borders, clear of where the object stands.
-        side = rng.integers(4)
-        x = rng.uniform(10, 120) if side == 0 else rng.uniform(520, 630) if side == 1 else rng.uniform(20, 620)
-        y = rng.uniform(10, 470) if side < 2 else rng.uniform(8, 60) if side == 2 else rng.uniform(420, 472)
+        # In a ring around the centre, clear of where the object stands but in view of a centre crop.
+        angle, radius = rng.uniform(0, 2 * np.pi), rng.uniform(185, 260)
+        x = np.clip(WIDTH / 2 + radius * np.cos(angle), 10, WIDTH - 10)
+        y = np.clip(HEIGHT / 2 + radius * np.sin(angle), 10, HEIGHT - 10)
         shape_parts = _shape_parts(str(rng.choice(["box", "disc", "polygon"])), rng)
         placed = _place(tuple(shape_parts), rng.uniform(0, 360), np.array([x, y]), rng.uniform(0.4, 0.8))
         mask = _fill(placed)
@@ -384,7 +385,7 @@ def _background_name(background_id: int) -> str:
     return f"pcdb_{background_id + 1:04d}.png"
 
 
-def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: range) -> list[tuple[int, int, int, int, int]]:
+def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: list[int]) -> list[tuple[int, int, int, int, int]]:
     backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
     rows = []
     for index in indices:
@@ -394,31 +395,37 @@ def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: range) -> l
     return rows
 
 
-def generate(out_dir: Path, config: SyntheticConfig) -> dict:
-    """Write the dataset under ``out_dir`` (which must not hold an earlier one) and return counts."""
+def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | None = None) -> dict:
+    """Write the dataset under ``out_dir`` (which must not hold an earlier one) and return counts.
+
+    ``indices`` renders only those scenes (scene ``i`` is image id ``first_image_id + i``): with the
+    other background family, that is how the background-shift test set is made.
+    """
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise FileExistsError(f"{out_dir}: not empty; generate into a new folder")
+    scenes = sorted(indices) if indices is not None else list(range(config.images))
+    if any(not 0 <= i < config.images for i in scenes):
+        raise ValueError(f"scene indices must lie in 0..{config.images - 1}")
     out_dir.mkdir(parents=True, exist_ok=True)
     for background_id in range(config.backgrounds):
         write_rgb(out_dir / _background_name(background_id), make_background(config, background_id)[0])
 
-    workers = max(1, min(config.workers, config.images))
-    step = -(-config.images // workers)
-    chunks = [range(start, min(start + step, config.images)) for start in range(0, config.images, step)]
+    workers = max(1, min(config.workers, len(scenes)))
+    chunks = [scenes[start::workers] for start in range(workers)]
     if workers == 1:
         results = [_generate_chunk(out_dir, config, chunk) for chunk in chunks]
     else:
         with ProcessPoolExecutor(workers) as pool:
             results = list(pool.map(_generate_chunk, [out_dir] * len(chunks), [config] * len(chunks), chunks))
-    rows = [row for chunk in results for row in chunk]
+    rows = sorted(row for chunk in results for row in chunk)
 
     (out_dir / "backgroundMapping.txt").write_text(
         "".join(
             f"pcd{image_id:04d}r.png {_background_name(background_id)}\n" for image_id, _, background_id, _, _ in rows
         )
     )
-    shapes = {object_id: make_object(config, object_id).shape for object_id in range(config.objects)}
+    shapes = {object_id: make_object(config, object_id).shape for object_id in {row[1] for row in rows}}
     (out_dir / "z.txt").write_text(
         "".join(f"{image_id:04d} {object_id} synthetic_{shapes[object_id]}\n" for image_id, object_id, _, _, _ in rows)
     )

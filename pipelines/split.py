@@ -1,0 +1,51 @@
+"""Stage split: seeded train / val / test lists, and the background-shift test set for synthetic data."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from maskgd.data import read_dataset
+from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate
+from maskgd.splits import make_split
+
+from common import dataset_params, load_params
+
+
+def main() -> None:
+    params = load_params()
+    name, entry = dataset_params(params)
+    stage = params["split"]
+    dataset = read_dataset(Path("data/raw") / name, entry["format"])
+    labelled = json.loads((Path("data/masks") / name / "labels.json").read_text())
+    usable = {label["sample_id"] for label in labelled["labels"]}  # the labelling stage skips corrupt samples
+    entries = [e for e in dataset.entries if e.sample_id in usable]
+    split = make_split(
+        [e.sample_id for e in entries],
+        [e.object_id for e in entries],
+        protocol=stage["protocol"],
+        folds=stage["folds"],
+        fold=stage["fold"],
+        val_fraction=stage["val_fraction"],
+        seed=stage["seed"],
+    )
+    out_dir = Path("data/splits") / name
+    shutil.rmtree(out_dir, ignore_errors=True)
+    out_dir.mkdir(parents=True)
+    (out_dir / "split.json").write_text(split.to_json())
+    counts = {part: len(ids) for part, ids in split.parts.items()}
+
+    if stage["background_shift"] and entry["source"] == "synthetic":
+        # The same test scenes (objects, poses, grasps) rendered on the other background family.
+        config = SyntheticConfig(**entry["synthetic"])
+        other = next(family for family in BACKGROUND_FAMILIES if family != config.background)
+        test_ids = sorted({i for ids in split.test.values() for i in ids})
+        shifted = SyntheticConfig(**{**entry["synthetic"], "background": other})
+        generate(out_dir / "background_shift", shifted, indices=[int(i) - config.first_image_id for i in test_ids])
+        counts["background_shift"] = len(test_ids)
+    print(json.dumps({"protocol": split.protocol, "seed": split.seed} | counts, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""Training views: the fixed crop and resize every image gets, the random augmentation that only
+training images get, and the RGB or RGD input.
+
+The crop is a centre crop of the frame, a fixed geometry: it never looks at the labels, so test
+images are placed exactly as a robot's camera images would be. Augmentation (albumentations) moves
+image, depth, mask and the four corners of every grasp together; a grasp whose centre leaves the
+view is dropped, one that stays keeps all four corners, and its angle and sizes are recomputed from
+the moved corners.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import albumentations as A
+import cv2
+import numpy as np
+
+from maskgd.grasp import Grasp, array_from_corners, as_array, corners_from_array, from_array
+
+INPUTS = ("rgb", "rgd")
+
+
+@dataclass
+class View:
+    """One training-ready sample: image (RGB or RGD uint8), depth (float32 or None), mask (bool)."""
+
+    image: np.ndarray
+    depth: np.ndarray | None
+    mask: np.ndarray
+    grasps: list[Grasp]
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """``crop``: side of the centre crop in source pixels (None: the largest centred square);
+    ``size``: side of the square the crop is resized to; ``depth_range_m``: near and far limits
+    that RGD scales to 0-255."""
+
+    crop: int | None = 320
+    size: int = 160
+    input: str = "rgb"
+    depth_range_m: tuple[float, float] = (0.5, 1.2)
+
+    def __post_init__(self) -> None:
+        if self.input not in INPUTS:
+            raise ValueError(f"input must be one of {INPUTS}, got {self.input!r}")
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Random changes for training copies, in source pixels and degrees."""
+
+    rotate: float = 180.0
+    translate_px: int = 50
+    scale: tuple[float, float] = (1.0, 1.0)
+    brightness: float = 0.2
+    contrast: float = 0.2
+    flip: bool = False
+
+
+def to_rgd(rgb: np.ndarray, depth: np.ndarray, depth_range_m: tuple[float, float]) -> np.ndarray:
+    """RGD: the blue channel replaced by depth clipped to ``depth_range_m`` and scaled to 0-255
+    (near is bright)."""
+    near, far = depth_range_m
+    scaled = (far - np.clip(depth, near, far)) / (far - near) * 255.0
+    rgd = rgb.copy()
+    rgd[..., 2] = np.round(scaled).astype(np.uint8)
+    return rgd
+
+
+def crop_box(shape: tuple[int, int], crop: int | None) -> tuple[int, int, int]:
+    """``(left, top, side)`` of the centred square crop of a frame of ``shape`` (H, W)."""
+    height, width = shape
+    side = min(height, width) if crop is None else min(crop, height, width)
+    return (width - side) // 2, (height - side) // 2, side
+
+
+def make_view(
+    rgb: np.ndarray, depth: np.ndarray | None, mask: np.ndarray, grasps: list[Grasp], config: ViewConfig
+) -> View:
+    """Centre-crop and resize a sample; grasps follow, and those whose centre leaves the crop go."""
+    left, top, side = crop_box(rgb.shape[:2], config.crop)
+    scale = config.size / side
+    window = (slice(top, top + side), slice(left, left + side))
+    size = (config.size, config.size)
+    image = cv2.resize(rgb[window], size, interpolation=cv2.INTER_AREA)
+    view_mask = cv2.resize(mask[window].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    view_depth = None if depth is None else cv2.resize(depth[window], size, interpolation=cv2.INTER_NEAREST)
+    array = as_array(grasps)
+    array = np.column_stack(
+        [(array[:, 0] - left) * scale, (array[:, 1] - top) * scale, array[:, 2], array[:, 3:] * scale]
+    )
+    inside = (array[:, 0] >= 0) & (array[:, 0] < config.size) & (array[:, 1] >= 0) & (array[:, 1] < config.size)
+    if config.input == "rgd":
+        if view_depth is None:
+            raise ValueError("RGD input needs a depth image")
+        image = to_rgd(image, view_depth, config.depth_range_m)
+    return View(image=image, depth=view_depth, mask=view_mask, grasps=from_array(array[inside]))
+
+
+def build_augmenter(config: AugmentConfig, seed: int) -> A.Compose:
+    transforms = [
+        A.Affine(
+            rotate=(-config.rotate, config.rotate),
+            translate_px=(-config.translate_px, config.translate_px),
+            scale=config.scale,
+            border_mode=cv2.BORDER_REPLICATE,
+            p=1.0,
+        ),
+        A.RandomBrightnessContrast(brightness_limit=config.brightness, contrast_limit=config.contrast, p=1.0),
+    ]
+    if config.flip:
+        transforms.append(A.HorizontalFlip(p=0.5))
+    return A.Compose(
+        transforms,
+        # Keep every corner even when it leaves the frame: a grasp is kept or dropped whole, by its centre.
+        keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
+        additional_targets={"depth": "mask"},
+        seed=seed,
+    )
+
+
+def augment(
+    augmenter: A.Compose, rgb: np.ndarray, depth: np.ndarray | None, mask: np.ndarray, grasps: list[Grasp]
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[Grasp]]:
+    """One random copy of a full-frame sample; grasps are rebuilt from their moved corners."""
+    corners = corners_from_array(as_array(grasps)).reshape(-1, 2)
+    inputs = {"image": rgb, "mask": mask.astype(np.uint8), "keypoints": corners}
+    inputs["depth"] = depth if depth is not None else np.zeros(mask.shape, np.float32)
+    out = augmenter(**inputs)
+    moved = array_from_corners(np.asarray(out["keypoints"], dtype=np.float64).reshape(-1, 4, 2))
+    return out["image"], out["depth"] if depth is not None else None, out["mask"].astype(bool), from_array(moved)

@@ -1,0 +1,76 @@
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from maskgd.data import read_cornell, read_jacquard
+from maskgd.masks import label_dataset, label_mask, label_quality, mask_iou, table_height
+
+
+def test_table_height_ignores_the_object():
+    rows, cols = np.mgrid[0:120, 0:160].astype(np.float32)
+    depth = 0.7 + 0.0005 * rows - 0.0002 * cols
+    depth[40:70, 60:100] -= 0.04
+    height = table_height(depth)
+    assert np.allclose(height[40:70, 60:100], 0.04, atol=1e-5)
+    assert np.abs(height[:30]).max() < 1e-5
+
+
+def test_labeller_on_synthetic_scenes(synthetic_root):
+    dataset = read_cornell(synthetic_root)
+    for cues in ({"depth", "background"}, {"depth"}, {"background"}):
+        ious = []
+        for sample in dataset:
+            label = label_mask(
+                sample.rgb,
+                sample.grasps,
+                depth=sample.depth if "depth" in cues else None,
+                background=sample.background if "background" in cues else None,
+            )
+            assert set(label.cues) == cues | {"grasps"}
+            ious.append(mask_iou(label.mask, sample.mask))
+        assert np.mean(ious) >= 0.95, cues
+
+
+def test_labeller_on_real_jacquard_scenes(jacquard_root):
+    ious = [mask_iou(label_mask(s.rgb, s.grasps, depth=s.depth).mask, s.mask) for s in read_jacquard(jacquard_root)]
+    assert np.mean(ious) >= 0.90
+    assert np.percentile(ious, 5) >= 0.8
+
+
+def test_labeller_with_grasps_alone_finds_the_object(synthetic_root):
+    sample = read_cornell(synthetic_root)[0]
+    label = label_mask(sample.rgb, sample.grasps)
+    assert label.cues == ("grasps",)
+    assert mask_iou(label.mask, sample.mask) > 0.6
+
+
+def test_label_dataset_measures_flags_and_prefers_hand_drawn_masks(synthetic_root, tmp_path):
+    root = tmp_path / "raw"
+    shutil.copytree(synthetic_root, root)
+    polygon = [[300, 200], [340, 200], [340, 260], [300, 260]]
+    (root / "01" / "pcd0100r.json").write_text(
+        json.dumps({"imageHeight": 480, "imageWidth": 640, "shapes": [{"label": "o", "points": polygon}]})
+    )
+    broken = root / "01" / "pcd0101r.png"
+    broken.write_bytes(broken.read_bytes()[:2000])
+    labels, skipped = label_dataset(read_cornell(root), tmp_path / "masks", confidence_threshold=0.999)
+    by_id = {label.sample_id: label for label in labels}
+    assert by_id["0100"].source == "labelme" and not by_id["0100"].flagged
+    assert list(skipped) == ["0101"] and "pcd0101r.png" in skipped["0101"]
+    assert (tmp_path / "masks" / "0102.png").exists() and not (tmp_path / "masks" / "0101.png").exists()
+    quality = label_quality(labels, skipped)
+    assert quality["measured"] == len(labels) - 1 and quality["mean_iou"] >= 0.95
+    assert quality["sources"] == {"auto": len(labels) - 1, "shipped": 0, "labelme": 1}
+    assert quality["flagged"] == sum(label.flagged for label in labels) > 0  # an impossible threshold flags
+    assert quality["worst"][0]["iou"] == min(label.iou for label in labels if label.iou is not None)
+
+
+def test_shipped_policy_uses_the_dataset_masks_and_still_measures(jacquard_root, tmp_path):
+    dataset = read_jacquard(jacquard_root)
+    dataset.entries = dataset.entries[:3]
+    labels, _ = label_dataset(dataset, tmp_path, policy="shipped")
+    assert all(label.source == "shipped" and label.iou is not None for label in labels)
+    with pytest.raises(ValueError, match="mask policy"):
+        label_dataset(dataset, tmp_path, policy="guess")
