@@ -1,11 +1,16 @@
-"""What every stage script shares: reading params.yaml."""
+"""What every stage script shares: params.yaml, the repository root, JSON outputs."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import yaml
+
+# The repository: where the MLflow store lives. `dvc exp run --temp` runs stages in a copy and
+# says where the repository is in DVC_ROOT.
+ROOT = Path(os.environ.get("DVC_ROOT", Path.cwd())).resolve()
 
 
 def load_params() -> dict:

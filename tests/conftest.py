@@ -40,3 +40,35 @@ def jacquard_root() -> Path:
 @pytest.fixture(scope="session")
 def cornell_frames() -> Path:
     return require(CORNELL_FRAMES)
+
+
+@pytest.fixture(scope="session")
+def prepared_root(synthetic_root, tmp_path_factory) -> Path:
+    """Training-ready train and val parts of the small synthetic set, as 64x64 views, with the
+    generator's true masks (the labelling stage is tested on its own)."""
+    from maskgd.augment import AugmentConfig, ViewConfig
+    from maskgd.data import read_cornell
+    from maskgd.data.prepared import MaskChoice, prepare_part
+
+    root = tmp_path_factory.mktemp("prepared")
+    dataset = read_cornell(synthetic_root)
+    view = ViewConfig(crop=320, size=64)
+    prepare_part(
+        dataset,
+        dataset.sample_ids[:9],
+        root / "train",
+        view,
+        MaskChoice(None, {}),
+        copies=2,
+        augment_config=AugmentConfig(),
+        seed=0,
+    )
+    prepare_part(dataset, dataset.sample_ids[9:], root / "val", view, MaskChoice(None, {}))
+    return root
+
+
+@pytest.fixture
+def mlflow_root(tmp_path, monkeypatch) -> Path:
+    """A project root with its own, empty MLflow store."""
+    monkeypatch.setenv("MLFLOW_DISABLE_TELEMETRY", "true")
+    return tmp_path

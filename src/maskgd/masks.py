@@ -57,6 +57,12 @@ class MaskLabel:
     cues: tuple[str, ...]
 
 
+def whiten(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Mask-GD's hand-over between its stages: pixels off the object become pure white, pixels on
+    it keep their values."""
+    return np.where(mask[..., None], image, np.uint8(255)).astype(np.uint8)
+
+
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     """IoU of two boolean masks (1.0 when both are empty)."""
     union = np.logical_or(a, b).sum()

@@ -1,0 +1,30 @@
+"""Stage segment: every prepared view whitened with the trained segmenter's mask (stage 2's input)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from maskgd.segment import segment_part
+from maskgd.training.segmentation import SegmenterLitModule
+
+from common import dataset_params, load_params, write_json
+
+
+def main() -> None:
+    params = load_params()
+    name, _ = dataset_params(params)
+    model = SegmenterLitModule.load_from_checkpoint("models/segmenter/best.ckpt", map_location="cpu").model
+    prepared, out_dir = Path("data/prepared") / name, Path("data/segmented") / name
+    shutil.rmtree(out_dir, ignore_errors=True)
+    report = {
+        part.name: segment_part(model, part, out_dir / part.name, params["segment"]["batch_size"])
+        for part in sorted(p for p in prepared.iterdir() if (p / "index.json").exists())
+    }
+    write_json("metrics/segment.json", report)
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

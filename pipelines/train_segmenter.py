@@ -1,0 +1,57 @@
+"""Stage train_segmenter: U-Net++ on the prepared training views, tracked and registered in MLflow."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import lightning as L
+import torch
+
+from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model
+from maskgd.training.run import TrainerConfig, fit
+from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
+
+from common import ROOT, dataset_params, load_params, write_json
+
+CHECKPOINTS = Path("models/segmenter")
+
+
+def main() -> None:
+    params = load_params()
+    name, _ = dataset_params(params)
+    stage = params["train_segmenter"]
+    L.seed_everything(stage["seed"], workers=True)
+    prepared = Path("data/prepared") / name
+    tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"}
+    module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
+    result = fit(
+        module,
+        SegmentationDataModule(prepared, stage["batch_size"], stage["num_workers"]),
+        CHECKPOINTS,
+        settings={"stage": stage, "trainer": params["trainer"], "data": tags},
+        trainer_config=TrainerConfig(**params["trainer"]),
+        max_epochs=stage["max_epochs"],
+        monitor="val/iou",
+        make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
+    )
+    best = SegmenterLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").model.eval()
+    val = MaskDataset(prepared / "val")
+    with torch.no_grad():
+        iou, dice = iou_and_dice(torch.cat([best(val[i][0][None]) > 0 for i in range(len(val))]), val.masks)
+    version = register_pytorch_model(ROOT, result.run_id, best, SEGMENTER)
+    metrics = {
+        "val_iou": round(float(iou.mean()), 4),
+        "val_dice": round(float(dice.mean()), 4),
+        "epochs": result.epochs,
+        "train_seconds": round(result.seconds, 1),
+        "resumed": result.resumed,
+        "mlflow_run_id": result.run_id,
+        "registered_version": version.version,
+    }
+    write_json("metrics/train_segmenter.json", metrics)
+    print(json.dumps(metrics, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""U-Net++ over a VGG encoder: encoder, nested decoder and head, as in segmentation_models_pytorch.
+
+The encoder is torchvision's VGG feature extractor (``vgg16``, or the lighter ``vgg11``) cut into
+its five convolution blocks: four down-samplings, the paper's. ``width`` scales every block's
+channels for a CPU-sized model; only ``width=1`` can take ImageNet weights. The decoder is the
+nested dense skip pathway of U-Net++: node ``X[i][j]`` sees every earlier node of its level and the
+up-sampled node below. With deep supervision every top node ``X[0][1..4]`` has a head and training
+averages their losses; prediction uses the last.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchvision.models import VGG11_Weights, VGG16_Weights
+from torchvision.models.vgg import cfgs, make_layers
+
+from maskgd.models.weights import apply_weights, load_weights
+
+ENCODERS = {"vgg11": ("A", VGG11_Weights.IMAGENET1K_V1), "vgg16": ("D", VGG16_Weights.IMAGENET1K_V1)}
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+LEVELS = 5  # encoder blocks: four down-samplings
+
+
+@dataclass(frozen=True)
+class SegmenterConfig:
+    encoder: str = "vgg16"
+    width: float = 1.0
+    decoder_channels: tuple[int, ...] = field(default=(32, 64, 128, 256))
+    deep_supervision: bool = False
+    pretrained: str = "none"
+    input_size: int | None = None
+    """Run at this size (longer side) and up-sample the logits back: a CPU-sized model's trade."""
+
+    def __post_init__(self) -> None:
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
+        if len(self.decoder_channels) != LEVELS - 1:
+            raise ValueError(f"decoder_channels needs {LEVELS - 1} entries, one per level above the bottom")
+        if self.pretrained not in ("none", "") and self.width != 1.0:
+            raise ValueError("pretrained VGG weights need width 1.0")
+
+
+class VGGEncoder(nn.Module):
+    """torchvision's VGG ``features`` split at its max-pools into five blocks (stride 1 .. 16)."""
+
+    def __init__(self, name: str, width: float = 1.0) -> None:
+        super().__init__()
+        cfg = [c if c == "M" else max(8, int(round(c * width))) for c in cfgs[ENCODERS[name][0]]]
+        self.features = make_layers(cfg, batch_norm=False)
+        pools = [i for i, layer in enumerate(self.features) if isinstance(layer, nn.MaxPool2d)]
+        # Block k starts after pool k-1 (the pool belongs to the block it feeds); the last pool is unused.
+        self.bounds = list(zip([0, *pools[:-1]], pools, strict=True))
+        self.channels = [c for i, c in enumerate(cfg) if c != "M" and (i + 1 == len(cfg) or cfg[i + 1] == "M")]
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        outputs = []
+        for start, stop in self.bounds:
+            for layer in self.features[start:stop]:
+                x = layer(x)
+            outputs.append(x)
+        return outputs
+
+
+def _conv_block(in_channels: int, out_channels: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False),
+        nn.BatchNorm2d(out_channels),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(out_channels, out_channels, 3, padding=1, bias=False),
+        nn.BatchNorm2d(out_channels),
+        nn.ReLU(inplace=True),
+    )
+
+
+class UNetPlusPlusDecoder(nn.Module):
+    """Nested skip pathways: ``X[i][j] = conv([X[i][0], ..., X[i][j-1], up(X[i+1][j-1])])``."""
+
+    def __init__(self, encoder_channels: list[int], decoder_channels: tuple[int, ...]) -> None:
+        super().__init__()
+        channels = list(decoder_channels)
+        self.nodes = nn.ModuleDict()
+        for j in range(1, LEVELS):
+            for i in range(LEVELS - j):
+                if j == 1:
+                    inputs = encoder_channels[i] + encoder_channels[i + 1]
+                else:
+                    inputs = encoder_channels[i] + (j - 1) * channels[i] + channels[i + 1]
+                self.nodes[f"{i}_{j}"] = _conv_block(inputs, channels[i])
+        self.out_channels = channels[0]
+
+    def forward(self, features: list[torch.Tensor]) -> list[torch.Tensor]:
+        grid = {(i, 0): f for i, f in enumerate(features)}
+        for j in range(1, LEVELS):
+            for i in range(LEVELS - j):
+                below = F.interpolate(
+                    grid[i + 1, j - 1], size=grid[i, 0].shape[-2:], mode="bilinear", align_corners=False
+                )
+                grid[i, j] = self.nodes[f"{i}_{j}"](torch.cat([*(grid[i, k] for k in range(j)), below], dim=1))
+        return [grid[0, j] for j in range(1, LEVELS)]
+
+
+class Segmenter(nn.Module):
+    """Binary object segmentation: 0-1 RGB in, one logit per pixel out (any input size)."""
+
+    def __init__(self, config: SegmenterConfig = SegmenterConfig()) -> None:
+        super().__init__()
+        self.config = config
+        self.encoder = VGGEncoder(config.encoder, config.width)
+        state = load_weights(config.pretrained, ENCODERS[config.encoder][1])
+        if state is not None:
+            features = {k.removeprefix("features."): v for k, v in state.items() if k.startswith("features.")}
+            apply_weights(self.encoder.features, features, config.pretrained)
+        self.decoder = UNetPlusPlusDecoder(self.encoder.channels, config.decoder_channels)
+        heads = LEVELS - 1 if config.deep_supervision else 1
+        self.heads = nn.ModuleList(nn.Conv2d(self.decoder.out_channels, 1, 1) for _ in range(heads))
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward_all(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Logits ``(B, 1, H, W)`` of every head (one, or four with deep supervision)."""
+        size = images.shape[-2:]
+        x = (images - self.mean) / self.std
+        if self.config.input_size is not None:
+            scale = self.config.input_size / max(size)
+            x = F.interpolate(x, scale_factor=scale, mode="bilinear", align_corners=False, antialias=True)
+        height, width = x.shape[-2:]
+        stride = 2 ** (LEVELS - 1)
+        # Pad to a multiple of the encoder's stride; crop back afterwards.
+        x = F.pad(x, (0, -width % stride, 0, -height % stride), mode="replicate")
+        nodes = self.decoder(self.encoder(x))[-len(self.heads) :]
+        logits = [head(node)[..., :height, :width] for head, node in zip(self.heads, nodes, strict=True)]
+        if (height, width) != tuple(size):
+            logits = [F.interpolate(logit, size=size, mode="bilinear", align_corners=False) for logit in logits]
+        return logits
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.forward_all(images)[-1]
+
+    @torch.no_grad()
+    def predict_masks(self, images: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
+        """Boolean masks ``(B, H, W)``."""
+        return torch.sigmoid(self(images))[:, 0] > threshold

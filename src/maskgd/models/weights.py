@@ -1,0 +1,45 @@
+"""Pretrained weights from torchvision's cache or a local file, never required."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+from torchvision.models import WeightsEnum
+
+
+class WeightsError(RuntimeError):
+    """Weights that were asked for and cannot be had; the message says where they were looked for."""
+
+
+def load_weights(spec: str | None, imagenet: WeightsEnum) -> dict[str, torch.Tensor] | None:
+    """A state dict for ``spec``: ``none`` (None), ``imagenet`` (torchvision's weights, from its
+    cache under ``$TORCH_HOME/hub/checkpoints`` or downloaded where there is a network), or a path
+    to a file saved with ``torch.save(state_dict)``."""
+    if spec in (None, "", "none"):
+        return None
+    if spec == "imagenet":
+        cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(imagenet.url).name
+        try:
+            return imagenet.get_state_dict(progress=False, check_hash=False)
+        except Exception as error:  # offline, a proxy, a partial file: all mean the same to the user
+            raise WeightsError(
+                f"ImageNet weights {imagenet} are not in torchvision's cache ({cached}) and could not be "
+                f"downloaded ({error}); copy the file there, or give its path instead of 'imagenet'"
+            ) from error
+    path = Path(spec).expanduser()
+    if not path.is_file():
+        raise WeightsError(f"{path}: no such weights file")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise WeightsError(f"{path}: not a readable state dict ({error})") from error
+
+
+def apply_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
+    """Load ``state`` into ``module`` strictly, with an error that names the weights' source."""
+    try:
+        module.load_state_dict(state, strict=True)
+    except RuntimeError as error:
+        raise WeightsError(f"{source}: weights do not fit this network ({str(error).splitlines()[0]})") from error

@@ -1,0 +1,107 @@
+"""MLflow: the project's store, run provenance, and the model registry.
+
+The store is SQLite (tracking and registry) at ``<root>/mlruns/mlflow.db`` with artifacts under
+``<root>/mlruns/artifacts``, always addressed by absolute paths built from the repository root, so
+runs from ``dvc exp run --temp`` (which work in a copy) land in the same store.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import mlflow
+import yaml
+from lightning.pytorch.loggers import MLFlowLogger
+from mlflow import MlflowClient
+from mlflow.entities.model_registry import ModelVersion
+
+SEGMENTER = "maskgd-segmenter"
+GRASP = "maskgd-grasp"
+GRASP_WHOLE_IMAGE = "maskgd-grasp-whole-image"
+PIPELINE = "maskgd"
+
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+
+
+def tracking_uri(root: Path) -> str:
+    return f"sqlite:///{(Path(root) / 'mlruns' / 'mlflow.db').resolve()}"
+
+
+def artifact_location(root: Path, experiment: str) -> str:
+    return (Path(root) / "mlruns" / "artifacts" / experiment).resolve().as_uri()
+
+
+def use_store(root: Path) -> MlflowClient:
+    """Point MLflow (this process) at the project's store and return a client for it."""
+    (Path(root) / "mlruns").mkdir(parents=True, exist_ok=True)
+    uri = tracking_uri(root)
+    mlflow.set_tracking_uri(uri)
+    mlflow.set_registry_uri(uri)
+    return MlflowClient(uri, uri)
+
+
+def experiment_id(root: Path, name: str) -> str:
+    client = use_store(root)
+    experiment = client.get_experiment_by_name(name)
+    if experiment is not None:
+        return experiment.experiment_id
+    return client.create_experiment(name, artifact_location=artifact_location(root, name))
+
+
+def git_commit(root: Path) -> str:
+    """The commit the code ran at, with ``-dirty`` when tracked files differ from it."""
+
+    def git(*args: str) -> str:
+        result = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
+        return result.stdout.strip() if result.returncode == 0 else ""
+
+    commit = git("rev-parse", "HEAD") or "unknown"
+    return commit + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+
+
+def data_hashes(root: Path, paths: list[str]) -> dict[str, str]:
+    """DVC's hashes of data folders, read from ``dvc.lock`` (where the stages that wrote them left
+    them), so that a run names the exact data version it used."""
+    lock = Path(root) / "dvc.lock"
+    if not lock.exists():
+        return {}
+    outs = {
+        out["path"]: out.get("md5") or out.get("hash", "")
+        for stage in (yaml.safe_load(lock.read_text()) or {}).get("stages", {}).values()
+        for out in stage.get("outs", [])
+    }
+    return {f"data.{path}": outs[path] for path in paths if path in outs}
+
+
+def provenance_tags(root: Path, data_paths: list[str]) -> dict[str, str]:
+    return {"git_commit": git_commit(root), **data_hashes(root, data_paths)}
+
+
+def make_logger(
+    root: Path, experiment: str, run_name: str, tags: dict[str, str], run_id: str | None = None
+) -> MLFlowLogger:
+    """Lightning's MLflow logger on the project's store (never its file-store default), continuing
+    ``run_id`` when given."""
+    experiment_id(root, experiment)
+    return MLFlowLogger(
+        experiment_name=experiment,
+        run_name=run_name,
+        tracking_uri=tracking_uri(root),
+        tags=tags,
+        artifact_location=artifact_location(root, experiment),
+        run_id=run_id,
+    )
+
+
+def register_pytorch_model(root: Path, run_id: str, model, name: str) -> ModelVersion:
+    """Log ``model`` to the run and register it as a new version of ``name``.
+
+    Pickle serialisation: MLflow's default (pt2 export) needs an input example and cannot handle a
+    detector's list-of-dicts output.
+    """
+    use_store(root)
+    with mlflow.start_run(run_id=run_id):
+        info = mlflow.pytorch.log_model(model, name="model", serialization_format="pickle", registered_model_name=name)
+    return MlflowClient().get_model_version(name, info.registered_model_version)

@@ -1,0 +1,1 @@
+"""LightningModules and DataModules, and the one way both models are fitted (:func:`fit`)."""

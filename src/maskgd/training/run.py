@@ -1,0 +1,143 @@
+"""Fitting a LightningModule the project's way: resumable checkpoints, Lightning's strategies, MLflow.
+
+Checkpoints go to a stage's checkpoint folder: ``best.ckpt`` (by the monitored validation metric)
+and ``last.ckpt``. A run interrupted part-way resumes from ``last.ckpt`` when the folder's
+``fingerprint.json`` says it was made with the same settings and data, continuing the same MLflow
+run; otherwise the folder is cleared and training starts afresh. A checkpoint that cannot be read
+(half-written when the process died) is set aside as ``*.corrupt`` with a warning, never deleted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.loggers import MLFlowLogger
+
+log = logging.getLogger(__name__)
+FINGERPRINT = "fingerprint.json"
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """Passed straight to ``lightning.Trainer``: scale out with ``devices``, ``strategy`` (``ddp``)
+    and ``num_nodes``; ``precision`` (``bf16-mixed`` on a GPU)."""
+
+    accelerator: str = "cpu"
+    devices: int | str = 1
+    strategy: str = "auto"
+    num_nodes: int = 1
+    precision: str = "32-true"
+
+
+@dataclass(frozen=True)
+class FitResult:
+    best_checkpoint: Path
+    run_id: str | None
+    resumed: bool
+    seconds: float
+    epochs: int
+
+
+def fingerprint(settings: dict) -> str:
+    return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _resume_state(checkpoint_dir: Path, print_: str) -> tuple[Path | None, str | None]:
+    """The checkpoint and MLflow run to resume, when the folder holds a matching, readable one."""
+    state_path = checkpoint_dir / FINGERPRINT
+    last = checkpoint_dir / "last.ckpt"
+    if state_path.exists() and last.exists():
+        state = json.loads(state_path.read_text())
+        if state.get("fingerprint") == print_:
+            try:
+                torch.load(last, map_location="cpu", weights_only=False)
+            except Exception as error:  # a half-written file from a killed run
+                last.replace(last.with_suffix(".ckpt.corrupt"))
+                log.warning(
+                    "%s: unreadable checkpoint set aside as %s (%s); starting afresh",
+                    last,
+                    last.with_suffix(".ckpt.corrupt").name,
+                    error,
+                )
+            else:
+                return last, state.get("run_id")
+    for stale in checkpoint_dir.glob("*.ckpt"):
+        stale.unlink()
+    return None, None
+
+
+class ValidationSummary(Callback):
+    """One line per validation when there is no progress bar, so CI logs say how training goes."""
+
+    def on_validation_end(self, trainer: L.Trainer, module: L.LightningModule) -> None:
+        if trainer.sanity_checking:
+            return
+        metrics = " ".join(
+            f"{k}={float(v):.4f}"
+            for k, v in sorted(trainer.callback_metrics.items())
+            if k.startswith(("val/", "train/loss"))
+        )
+        print(f"epoch {trainer.current_epoch} step {trainer.global_step}: {metrics}", flush=True)
+
+
+def interactive() -> bool:
+    """A progress bar for a person at a terminal; plain logs in CI and pipes."""
+    return sys.stderr.isatty() and not os.environ.get("CI")
+
+
+def fit(
+    module: L.LightningModule,
+    datamodule: L.LightningDataModule,
+    checkpoint_dir: Path,
+    settings: dict,
+    trainer_config: TrainerConfig,
+    max_epochs: int,
+    monitor: str,
+    mode: str = "max",
+    make_logger: Callable[[str | None], MLFlowLogger] | None = None,
+    **trainer_kwargs,
+) -> FitResult:
+    """Fit ``module``, resuming where an interrupted identical run stopped.
+
+    ``make_logger(run_id)`` builds the MLflow logger, continuing ``run_id`` when resuming (None: a
+    new run); without it nothing is logged.
+    """
+    checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    print_ = fingerprint(settings)
+    resume_from, run_id = _resume_state(checkpoint_dir, print_)
+    logger = make_logger(run_id) if make_logger is not None else None
+    run_id = logger.run_id if logger is not None else None
+    (checkpoint_dir / FINGERPRINT).write_text(
+        json.dumps({"fingerprint": print_, "run_id": run_id, "settings": settings}, indent=2, default=str) + "\n"
+    )
+    checkpoint = ModelCheckpoint(dirpath=checkpoint_dir, filename="best", monitor=monitor, mode=mode, save_last=True)
+    trainer = L.Trainer(
+        max_epochs=max_epochs,
+        logger=logger if logger is not None else False,
+        callbacks=[checkpoint] if interactive() else [checkpoint, ValidationSummary()],
+        enable_progress_bar=interactive(),
+        enable_model_summary=interactive(),
+        log_every_n_steps=10,
+        **vars(trainer_config),
+        **trainer_kwargs,
+    )
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
+    return FitResult(
+        best_checkpoint=Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt"),
+        run_id=run_id,
+        resumed=resume_from is not None,
+        seconds=time.perf_counter() - start,
+        epochs=trainer.current_epoch,
+    )

@@ -1,0 +1,147 @@
+"""Stage 1's training: the segmentation DataModule and the U-Net++ LightningModule."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Dataset
+
+from maskgd.data.prepared import read_index, read_view
+from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.overlays import mask_overlay
+
+
+class MaskDataset(Dataset):
+    """A prepared part's images and masks, decoded once and held in memory (they are small views)."""
+
+    def __init__(self, part_dir: Path) -> None:
+        records = read_index(part_dir)
+        views = [read_view(part_dir, record) for record in records]
+        self.keys = [record.key for record in records]
+        self.images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).contiguous()
+        self.masks = torch.from_numpy(np.stack([v.mask for v in views]))[:, None]
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.images[index].float() / 255.0, self.masks[index].float()
+
+
+class SegmentationDataModule(L.LightningDataModule):
+    def __init__(self, prepared_dir: Path, batch_size: int = 16, num_workers: int = 0) -> None:
+        super().__init__()
+        self.prepared_dir = Path(prepared_dir)
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+
+    def setup(self, stage: str | None = None) -> None:
+        self.train_set = MaskDataset(self.prepared_dir / "train")
+        self.val_set = MaskDataset(self.prepared_dir / "val")
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(self.train_set, self.batch_size, shuffle=True, num_workers=self.num_workers, drop_last=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(self.val_set, self.batch_size, num_workers=self.num_workers)
+
+
+def dice_loss(logits: torch.Tensor, targets: torch.Tensor, eps: float = 1.0) -> torch.Tensor:
+    probabilities = torch.sigmoid(logits)
+    intersection = (probabilities * targets).sum(dim=(1, 2, 3))
+    total = probabilities.sum(dim=(1, 2, 3)) + targets.sum(dim=(1, 2, 3))
+    return (1 - (2 * intersection + eps) / (total + eps)).mean()
+
+
+def iou_and_dice(predicted: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-image IoU and Dice of boolean masks ``(B, 1, H, W)`` (1 where both are empty)."""
+    predicted, targets = predicted.flatten(1), targets.flatten(1).bool()
+    intersection = (predicted & targets).sum(1).float()
+    union = (predicted | targets).sum(1).float()
+    total = predicted.sum(1).float() + targets.sum(1).float()
+    empty = union == 0
+    return torch.where(empty, 1.0, intersection / union.clamp(min=1)), torch.where(
+        empty, 1.0, 2 * intersection / total.clamp(min=1)
+    )
+
+
+class SegmenterLitModule(L.LightningModule):
+    """BCE + Dice on every head; IoU and Dice of the thresholded mask on validation."""
+
+    def __init__(
+        self,
+        model: dict,
+        lr: float = 3e-3,
+        weight_decay: float = 1e-4,
+        dice_weight: float = 1.0,
+        overlay_samples: int = 8,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.model = Segmenter(SegmenterConfig(**model))
+        self._val_scores: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.model(images)
+
+    def _loss(self, logits_per_head: list[torch.Tensor], masks: torch.Tensor) -> torch.Tensor:
+        losses = [
+            F.binary_cross_entropy_with_logits(logits, masks) + self.hparams.dice_weight * dice_loss(logits, masks)
+            for logits in logits_per_head
+        ]
+        return torch.stack(losses).mean()
+
+    def training_step(self, batch, batch_index: int) -> torch.Tensor:
+        images, masks = batch
+        loss = self._loss(self.model.forward_all(images), masks)
+        self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True, batch_size=len(images))
+        return loss
+
+    def validation_step(self, batch, batch_index: int) -> None:
+        images, masks = batch
+        logits_per_head = self.model.forward_all(images)
+        self.log("val/loss", self._loss(logits_per_head, masks), on_epoch=True, batch_size=len(images), sync_dist=True)
+        self._val_scores.append(iou_and_dice(logits_per_head[-1] > 0, masks))
+        if batch_index == 0:
+            self._overlay_batch = (
+                images[: self.hparams.overlay_samples],
+                masks[: self.hparams.overlay_samples],
+                logits_per_head[-1][: self.hparams.overlay_samples] > 0,
+            )
+
+    def on_validation_epoch_end(self) -> None:
+        iou = torch.cat([s[0] for s in self._val_scores]).mean()
+        dice = torch.cat([s[1] for s in self._val_scores]).mean()
+        self._val_scores.clear()
+        self.log_dict({"val/iou": iou, "val/dice": dice}, prog_bar=True, sync_dist=True)
+        logger = self.logger
+        if (
+            logger is not None
+            and hasattr(logger, "run_id")
+            and not self.trainer.sanity_checking
+            and self.global_rank == 0
+        ):
+            images, masks, predicted = self._overlay_batch
+            grid = np.concatenate(
+                [
+                    mask_overlay(
+                        (image.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8),
+                        true[0].cpu().numpy() > 0,
+                        pred[0].cpu().numpy(),
+                    )
+                    for image, true, pred in zip(images, masks, predicted, strict=True)
+                ],
+                axis=1,
+            )
+            logger.experiment.log_image(
+                logger.run_id, grid, artifact_file=f"overlays/epoch_{self.current_epoch:03d}.png"
+            )
+
+    def configure_optimizers(self):
+        optimizer = torch.optim.AdamW(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, self.trainer.max_epochs))
+        return {"optimizer": optimizer, "lr_scheduler": scheduler}

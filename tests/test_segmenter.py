@@ -1,0 +1,143 @@
+import mlflow
+import numpy as np
+import pytest
+import torch
+from torchvision.models import vgg11
+
+from maskgd.masks import whiten
+from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.models.weights import WeightsError
+from maskgd.segment import predict_masks
+from maskgd.tracking import SEGMENTER, make_logger, register_pytorch_model, use_store
+from maskgd.training.run import TrainerConfig, fit
+from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule
+
+TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16]}
+
+
+@pytest.mark.parametrize("size", [(64, 64), (97, 131), (480, 640)])
+@pytest.mark.parametrize("input_size", [None, 48])
+def test_forward_keeps_the_input_size(size, input_size):
+    model = Segmenter(SegmenterConfig(**TINY, input_size=input_size)).eval()
+    with torch.no_grad():
+        assert model(torch.rand(2, 3, *size)).shape == (2, 1, *size)
+
+
+def test_paper_encoder_is_vgg16_with_four_downsamplings():
+    model = Segmenter(SegmenterConfig(encoder="vgg16", width=1.0, decoder_channels=(32, 64, 128, 256)))
+    assert model.encoder.channels == [64, 128, 256, 512, 512]
+    features = model.encoder(torch.rand(1, 3, 64, 64))
+    assert [f.shape[-1] for f in features] == [64, 32, 16, 8, 4]
+
+
+def test_deep_supervision_has_a_head_per_top_node():
+    model = Segmenter(SegmenterConfig(**TINY, deep_supervision=True))
+    assert [o.shape for o in model.forward_all(torch.rand(1, 3, 64, 64))] == [(1, 1, 64, 64)] * 4
+
+
+def test_encoder_weights_from_a_local_file(tmp_path):
+    reference = {k: v for k, v in vgg11().state_dict().items() if k.startswith("features.")}
+    torch.save(reference, tmp_path / "vgg11.pth")
+    model = Segmenter(
+        SegmenterConfig(
+            encoder="vgg11", width=1.0, decoder_channels=(8, 8, 16, 16), pretrained=str(tmp_path / "vgg11.pth")
+        )
+    )
+    torch.testing.assert_close(model.encoder.features[0].weight, reference["features.0.weight"])
+    with pytest.raises(WeightsError, match="no such weights file"):
+        Segmenter(SegmenterConfig(encoder="vgg11", pretrained=str(tmp_path / "missing.pth")))
+    torch.save({"features.0.weight": torch.zeros(1)}, tmp_path / "wrong.pth")
+    with pytest.raises(WeightsError, match="wrong.pth: weights do not fit"):
+        Segmenter(SegmenterConfig(encoder="vgg11", pretrained=str(tmp_path / "wrong.pth")))
+    with pytest.raises(ValueError, match="width 1.0"):
+        SegmenterConfig(encoder="vgg11", width=0.5, pretrained="imagenet")
+
+
+def test_whitening_paints_only_the_background():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (40, 50, 3), dtype=np.uint8)
+    mask = np.zeros((40, 50), bool)
+    mask[10:30, 5:25] = True
+    white = whiten(image, mask)
+    assert (white[~mask] == 255).all()
+    np.testing.assert_array_equal(white[mask], image[mask])
+
+
+def test_training_logs_resumes_and_registers(prepared_root, mlflow_root, tmp_path):
+    settings = {"model": TINY, "seed": 0}
+    checkpoints = tmp_path / "checkpoints"
+
+    def train(epochs: int):
+        torch.manual_seed(0)
+        return fit(
+            SegmenterLitModule(model=TINY, lr=3e-3),
+            SegmentationDataModule(prepared_root, batch_size=6),
+            checkpoints,
+            settings,
+            TrainerConfig(),
+            max_epochs=epochs,
+            monitor="val/iou",
+            make_logger=lambda run_id: make_logger(mlflow_root, SEGMENTER, "test", {"git_commit": "x"}, run_id),
+        )
+
+    first = train(1)
+    assert not first.resumed and (checkpoints / "last.ckpt").exists() and first.best_checkpoint.exists()
+    second = train(2)  # the same settings: picks up after epoch 1, in the same MLflow run
+    assert second.resumed and second.run_id == first.run_id and second.epochs == 2
+
+    client = use_store(mlflow_root)
+    run = client.get_run(first.run_id)
+    assert {"train/loss_epoch", "val/iou", "val/dice"} <= set(run.data.metrics)
+    assert len(client.get_metric_history(first.run_id, "val/iou")) == 2
+    assert run.data.tags["git_commit"] == "x"
+    assert any(a.path == "overlays" for a in client.list_artifacts(first.run_id))
+
+    best = SegmenterLitModule.load_from_checkpoint(second.best_checkpoint, map_location="cpu").model.eval()
+    version = register_pytorch_model(mlflow_root, second.run_id, best, SEGMENTER)
+    loaded = mlflow.pytorch.load_model(f"models:/{SEGMENTER}/{version.version}")
+    val = MaskDataset(prepared_root / "val")
+    images = [(val.images[i].permute(1, 2, 0).numpy()) for i in range(len(val))]
+    for ours, theirs in zip(predict_masks(best, images), predict_masks(loaded, images), strict=True):
+        np.testing.assert_array_equal(ours, theirs)
+
+
+def test_half_written_checkpoint_is_set_aside(prepared_root, tmp_path):
+    checkpoints = tmp_path / "checkpoints"
+    kwargs = dict(settings={"model": TINY}, trainer_config=TrainerConfig(), monitor="val/iou")
+    fit(
+        SegmenterLitModule(model=TINY),
+        SegmentationDataModule(prepared_root, batch_size=6),
+        checkpoints,
+        max_epochs=1,
+        **kwargs,
+    )
+    last = checkpoints / "last.ckpt"
+    last.write_bytes(last.read_bytes()[:1000])
+    result = fit(
+        SegmenterLitModule(model=TINY),
+        SegmentationDataModule(prepared_root, batch_size=6),
+        checkpoints,
+        max_epochs=1,
+        **kwargs,
+    )
+    assert not result.resumed and (checkpoints / "last.ckpt.corrupt").exists() and last.exists()
+
+
+def test_changed_settings_start_afresh(prepared_root, tmp_path):
+    checkpoints = tmp_path / "checkpoints"
+    common = dict(trainer_config=TrainerConfig(), monitor="val/iou", max_epochs=1)
+    fit(
+        SegmenterLitModule(model=TINY),
+        SegmentationDataModule(prepared_root, batch_size=6),
+        checkpoints,
+        settings={"lr": 1},
+        **common,
+    )
+    result = fit(
+        SegmenterLitModule(model=TINY),
+        SegmentationDataModule(prepared_root, batch_size=6),
+        checkpoints,
+        settings={"lr": 2},
+        **common,
+    )
+    assert not result.resumed
