@@ -1,3 +1,18 @@
+plots:
+  - plots/accuracy_vs_jaccard_threshold.csv:
+      x: threshold
+      y: [maskgd_image_wise, whole_image_image_wise, maskgd_object_wise, whole_image_object_wise]
+      title: Top-1 accuracy against the Jaccard threshold (angle < 30)
+  - plots/accuracy_vs_angle_threshold.csv:
+      x: threshold
+      y: [maskgd_image_wise, whole_image_image_wise, maskgd_object_wise, whole_image_object_wise]
+      title: Top-1 accuracy against the angle threshold (Jaccard > 0.25)
+  - plots/angle_confusion.csv:
+      template: confusion
+      x: actual
+      y: predicted
+      title: Angle bins, Mask-GD's top-1 against the truth it overlaps most
+
 stages:
   download:
     cmd: python pipelines/download.py
@@ -56,3 +71,102 @@ stages:
       - augment
     outs:
       - data/prepared/${dataset}
+
+  train_segmenter:
+    cmd: python pipelines/train_segmenter.py
+    deps:
+      - pipelines/train_segmenter.py
+      - src/maskgd/models/segmenter.py
+      - src/maskgd/training
+      - data/prepared/${dataset}
+    params:
+      - trainer
+      - train_segmenter
+    outs:
+      # persist: an interrupted run resumes from last.ckpt (the fingerprint inside says whether it may)
+      - models/segmenter:
+          persist: true
+    metrics:
+      - metrics/train_segmenter.json:
+          cache: false
+
+  segment:
+    cmd: python pipelines/segment.py
+    deps:
+      - pipelines/segment.py
+      - src/maskgd/segment.py
+      - models/segmenter
+      - data/prepared/${dataset}
+    params:
+      - segment
+    outs:
+      - data/segmented/${dataset}
+    metrics:
+      - metrics/segment.json:
+          cache: false
+
+  train_grasp:
+    cmd: python pipelines/train_grasp.py maskgd
+    deps:
+      - pipelines/train_grasp.py
+      - src/maskgd/models/detector.py
+      - src/maskgd/training
+      - data/prepared/${dataset}
+      - data/segmented/${dataset}
+    params:
+      - trainer
+      - train_grasp
+    outs:
+      - models/grasp:
+          persist: true
+    metrics:
+      - metrics/train_grasp_maskgd.json:
+          cache: false
+
+  train_grasp_whole_image:
+    cmd: python pipelines/train_grasp.py whole_image
+    deps:
+      - pipelines/train_grasp.py
+      - src/maskgd/models/detector.py
+      - src/maskgd/training
+      - data/prepared/${dataset}
+    params:
+      - trainer
+      - train_grasp
+    outs:
+      - models/grasp_whole_image:
+          persist: true
+    metrics:
+      - metrics/train_grasp_whole_image.json:
+          cache: false
+
+  evaluate:
+    cmd: python pipelines/evaluate.py
+    deps:
+      - pipelines/evaluate.py
+      - src/maskgd/evaluation.py
+      - src/maskgd/metrics.py
+      - src/maskgd/registry.py
+      - models/segmenter
+      - models/grasp
+      - models/grasp_whole_image
+      - data/prepared/${dataset}
+      - data/segmented/${dataset}
+    params:
+      - evaluate
+      - split
+    outs:
+      - reports/overlays
+      - plots/accuracy_vs_jaccard_threshold.csv:
+          cache: false
+      - plots/accuracy_vs_angle_threshold.csv:
+          cache: false
+      - plots/angle_confusion.csv:
+          cache: false
+      - reports/evaluation.md:
+          cache: false
+      - reports/promotion.json:
+          cache: false
+    metrics:
+      - metrics/evaluate.json:
+          cache: false

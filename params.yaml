@@ -64,7 +64,7 @@ split:
 augment:
   size: 160             # side of the square view the dataset's crop is resized to
   input: rgb            # rgb, or rgd (blue replaced by depth)
-  copies: 4             # views per training image: the plain one and copies - 1 augmented
+  copies: 3             # views per training image: the plain one and copies - 1 augmented
   seed: 0
   use_flagged: false    # train on masks the labeller flagged as doubtful
   workers: 2
@@ -75,3 +75,61 @@ augment:
     brightness: 0.2
     contrast: 0.2
     flip: false
+
+# Lightning's Trainer settings for both training stages: scale out with devices / strategy (ddp) /
+# num_nodes; on a GPU, accelerator: gpu and precision: bf16-mixed.
+trainer:
+  accelerator: cpu
+  devices: 1
+  strategy: auto
+  num_nodes: 1
+  precision: 32-true
+
+train_segmenter:
+  model:
+    encoder: vgg16          # the paper's; vgg11 is lighter
+    width: 0.25             # channel multiplier; 1.0 (with pretrained: imagenet) is the paper's
+    decoder_channels: [8, 16, 32, 64]
+    deep_supervision: false
+    pretrained: none        # none, imagenet (torchvision's cache), or a path to a state dict
+    input_size: 96          # run at this size and up-sample the mask (null: the view's size)
+  max_epochs: 4
+  batch_size: 16
+  lr: 0.003
+  weight_decay: 0.0001
+  seed: 0
+  num_workers: 0
+
+segment:
+  batch_size: 32
+
+# Both grasp stages (Mask-GD's and the whole-image baseline) train the same detector the same way.
+train_grasp:
+  model:
+    depth: 18                     # ResNet depth: 18, 34, 50 or 101 (the paper's)
+    pretrained: none              # none, imagenet (torchvision's cache), or a path to a state dict
+    angle_bins: 19
+    image_size: 256               # the detector's input side (the view is resized to it)
+    anchor_sizes: [16, 32, 64]    # 3 scales ...
+    aspect_ratios: [0.25, 0.5, 1.0]  # ... x 3 aspect ratios (height / width)
+    rpn_batch_size_per_image: 128
+    rpn_post_nms_top_n_train: 300
+    rpn_post_nms_top_n_test: 30
+    sampled_rois: 32              # RoIs per image through layer4 in training: its main cost
+    nms_thresh: 0.3
+    detections_per_img: 10
+  whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)
+  loss_weights: {loss_objectness: 1.0, loss_rpn_box_reg: 1.0, loss_classifier: 1.0, loss_box_reg: 1.0}
+  optimizer: adamw
+  lr: 0.001
+  warmup_steps: 50
+  weight_decay: 0.0001
+  max_epochs: 2
+  val_check_interval: 0.5         # validate twice an epoch
+  batch_size: 4
+  seed: 0
+  num_workers: 0
+
+evaluate:
+  overlays: 4          # best and worst test images drawn, per test
+  latency_images: 30   # images timed at batch 1, after a warm-up

@@ -37,6 +37,35 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _models(args: argparse.Namespace) -> int:
+    from maskgd.registry import describe
+    from maskgd.tracking import use_store
+
+    rows = describe(use_store(args.root))
+    if not rows:
+        print(f"no registered models in {args.root / 'mlruns'}")
+        return 0
+    print(f"{'model':<26} {'version':>7}  {'aliases':<22} {'score':>8}  split")
+    for row in rows:
+        score = f"{float(row['score']):.4f}" if row["score"] else "-"
+        aliases = ",".join(row["aliases"]) or "-"
+        print(f"{row['name']:<26} {row['version']:>7}  {aliases:<22} {score:>8}  {row['split'] or '-'}")
+    return 0
+
+
+def _promote(args: argparse.Namespace) -> int:
+    from maskgd.registry import RegistryError, promote
+    from maskgd.tracking import use_store
+
+    try:
+        promote(use_store(args.root), args.name, args.version)
+    except RegistryError as error:
+        print(f"maskgd promote: {error}", file=sys.stderr)
+        return 1
+    print(f"{args.name} version {args.version} is now champion")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maskgd", description="Mask-GD: segmentation-based robotic grasp detection")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -61,6 +90,16 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("--format", choices=("cornell", "jacquard"), default="cornell")
     inspect.add_argument("--verify", action="store_true", help="also decode every image")
     inspect.set_defaults(run=_inspect)
+
+    models = commands.add_parser("models", help="registered models, versions, aliases and test scores")
+    models.add_argument("--root", type=Path, default=Path.cwd(), help="the project (holding mlruns/)")
+    models.set_defaults(run=_models)
+
+    promote = commands.add_parser("promote", help="make a registered version the champion")
+    promote.add_argument("name")
+    promote.add_argument("version")
+    promote.add_argument("--root", type=Path, default=Path.cwd(), help="the project (holding mlruns/)")
+    promote.set_defaults(run=_promote)
     return parser
 
 

@@ -57,7 +57,7 @@ class SyntheticConfig:
     images_per_object: int = 5
     backgrounds: int = 8
     max_opening: float = 110.0
-    jaw_size: tuple[float, float] = (14.0, 26.0)
+    jaw_size: tuple[float, float] = (18.0, 32.0)
     finger_margin: float = 6.0
     max_grasps: int = 8
     max_negatives: int = 4

@@ -1,0 +1,52 @@
+"""Latency of the whole two-stage pipeline at batch 1 (mask, whiten, detect), warm.
+
+Default profile: the trained checkpoints in models/ on test views of the default data (run
+`dvc repro` first). Paper profile: the same code path with the paper's model sizes (VGG16 U-Net++
+at full width, ResNet-101 detector at 600 px), untrained weights, on the same views resized to 227.
+"""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+
+from maskgd.data.images import read_rgb
+from maskgd.data.prepared import read_index
+from maskgd.evaluation import measure_latency
+from maskgd.models.detector import DetectorConfig, build_detector
+from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.segmentation import SegmenterLitModule
+
+from common import REPO, context
+
+PART = REPO / "data/prepared/synthetic/test_image_wise"
+
+
+def main() -> None:
+    records = read_index(PART)[:30]
+    images = [read_rgb(PART / "images" / f"{r.key}.png") for r in records]
+    segmenter = SegmenterLitModule.load_from_checkpoint(REPO / "models/segmenter/best.ckpt", map_location="cpu").model
+    detector = GraspLitModule.load_from_checkpoint(REPO / "models/grasp/best.ckpt", map_location="cpu").model
+    default = measure_latency(segmenter, detector, images)
+    paper_segmenter = Segmenter(SegmenterConfig(encoder="vgg16", width=1.0, decoder_channels=(32, 64, 128, 256)))
+    paper_detector = build_detector(DetectorConfig(depth=101, image_size=600, anchor_sizes=(128, 256, 512)))
+    paper = measure_latency(paper_segmenter, paper_detector, [cv2.resize(i, (227, 227)) for i in images[:10]], warmup=2)
+    results = {
+        profile: {
+            "segment_ms": round(latency.segment_ms, 1),
+            "detect_ms": round(latency.detect_ms, 1),
+            "total_ms": round(latency.total_ms, 1),
+            "fps": round(latency.fps, 2),
+        }
+        for profile, latency in (
+            ("default (160 px view, VGG16x0.25 @96, ResNet-18 @256)", default),
+            ("paper (227 px view, VGG16 U-Net++, ResNet-101 @600)", paper),
+        )
+    }
+    print(json.dumps({"benchmark": "two-stage inference, batch 1", **context(), "results": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,185 @@
+"""Stage evaluate: the paper's tables on the test parts, DVC metrics and plots, and promotion.
+
+Rows: Mask-GD with the segmenter's masks, Mask-GD with the true masks (the upper bound), and the
+whole-image detector; on the image-wise and object-wise tests, and on the background-shift set.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import mlflow
+import numpy as np
+
+from maskgd.data.images import read_mask, read_rgb, write_rgb
+from maskgd.data.prepared import read_index
+from maskgd.evaluation import (
+    angle_confusion,
+    measure_latency,
+    ranked_examples,
+    render_report,
+    threshold_sweeps,
+    top1_predictions,
+)
+from maskgd.masks import mask_iou, whiten
+from maskgd.metrics import top1_accuracy
+from maskgd.overlays import draw_grasps, mask_overlay
+from maskgd.registry import record_and_promote
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, experiment_id, provenance_tags, use_store
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.segmentation import SegmenterLitModule
+
+from common import ROOT, dataset_params, load_params, write_json
+
+REPORTS, PLOTS = Path("reports"), Path("plots")
+
+
+def load_part(prepared: Path, segmented: Path, part: str) -> dict:
+    records = read_index(prepared / part)
+    images = [read_rgb(prepared / part / "images" / f"{r.key}.png") for r in records]
+    masks = [read_mask(prepared / part / "masks" / f"{r.key}.png") for r in records]
+    return {
+        "records": records,
+        "truths": [r.grasp_list for r in records],
+        "images": images,
+        "true_whitened": [whiten(image, mask) for image, mask in zip(images, masks, strict=True)],
+        "whitened": [read_rgb(segmented / part / "images" / f"{r.key}.png") for r in records],
+        "true_masks": masks,
+        "predicted_masks": [read_mask(segmented / part / "masks" / f"{r.key}.png") for r in records],
+    }
+
+
+def main() -> None:
+    params = load_params()
+    name, _ = dataset_params(params)
+    stage, split_params = params["evaluate"], params["split"]
+    prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
+    bins = params["train_grasp"]["model"]["angle_bins"]
+    segmenter = SegmenterLitModule.load_from_checkpoint("models/segmenter/best.ckpt", map_location="cpu").model.eval()
+    maskgd = GraspLitModule.load_from_checkpoint("models/grasp/best.ckpt", map_location="cpu").model.eval()
+    whole = GraspLitModule.load_from_checkpoint("models/grasp_whole_image/best.ckpt", map_location="cpu").model.eval()
+
+    metrics: dict = {}
+    pooled = {"maskgd": [], "whole_image": [], "truths": []}
+    ious, examples, sweeps, confusion = [], {}, {}, []
+    parts = [p for p in ("image_wise", "object_wise") if (prepared / f"test_{p}" / "index.json").exists()]
+    for kind in parts:
+        data = load_part(prepared, segmented, f"test_{kind}")
+        predictions = {
+            "maskgd": top1_predictions(maskgd, data["whitened"], bins),
+            "maskgd_gt_mask": top1_predictions(maskgd, data["true_whitened"], bins),
+            "whole_image": top1_predictions(whole, data["images"], bins),
+        }
+        metrics[kind] = {key: round(top1_accuracy(p, data["truths"]).accuracy, 4) for key, p in predictions.items()}
+        metrics[kind]["images"] = len(data["truths"])
+        pooled["maskgd"] += predictions["maskgd"]
+        pooled["whole_image"] += predictions["whole_image"]
+        pooled["truths"] += data["truths"]
+        ious += [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+        sweeps[kind] = {key: threshold_sweeps(predictions[key], data["truths"]) for key in ("maskgd", "whole_image")}
+        confusion += angle_confusion(predictions["maskgd"], data["truths"], bins)
+        best, worst = ranked_examples(predictions["maskgd"], data["truths"], stage["overlays"])
+        for label, indices in (("best", best), ("worst", worst)):
+            for rank, i in enumerate(indices):
+                picture = mask_overlay(data["images"][i], data["true_masks"][i], data["predicted_masks"][i])
+                picture = draw_grasps(
+                    draw_grasps(picture, data["truths"][i], dim=True),
+                    [predictions["maskgd"][i]] if predictions["maskgd"][i] else [],
+                    thickness=2,
+                )
+                examples[f"{kind}_{label}_{rank}_{data['records'][i].key}.png"] = picture
+    metrics["segmentation_iou"] = round(float(np.mean(ious)), 4)
+    metrics["pooled_test"] = {
+        key: round(top1_accuracy(pooled[key], pooled["truths"]).accuracy, 4) for key in ("maskgd", "whole_image")
+    }
+
+    if (prepared / "background_shift" / "index.json").exists():
+        data = load_part(prepared, segmented, "background_shift")
+        metrics["background_shift"] = {
+            "maskgd": round(
+                top1_accuracy(top1_predictions(maskgd, data["whitened"], bins), data["truths"]).accuracy, 4
+            ),
+            "whole_image": round(
+                top1_accuracy(top1_predictions(whole, data["images"], bins), data["truths"]).accuracy, 4
+            ),
+            "images": len(data["truths"]),
+        }
+        metrics["segmentation_iou_background_shift"] = round(
+            float(np.mean([mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)])),
+            4,
+        )
+
+    latency_part = load_part(prepared, segmented, f"test_{parts[0]}")["images"][: stage["latency_images"]]
+    latency = measure_latency(segmenter, maskgd, latency_part)
+    metrics["latency_ms"] = {"segment": round(latency.segment_ms, 1), "detect": round(latency.detect_ms, 1)}
+    metrics["fps"] = round(latency.fps, 2)
+    write_json("metrics/evaluate.json", metrics)
+
+    # DVC plots: one CSV per curve, a row per threshold, a column per test and model.
+    PLOTS.mkdir(exist_ok=True)
+    for curve in ("jaccard", "angle"):
+        columns = [(kind, model) for kind, by_model in sweeps.items() for model in by_model]
+        thresholds = [point["threshold"] for point in sweeps[parts[0]]["maskgd"][curve]]
+        rows = ["threshold," + ",".join(f"{model}_{kind}" for kind, model in columns)] + [
+            f"{threshold}," + ",".join(f"{sweeps[kind][model][curve][i]['accuracy']:.4f}" for kind, model in columns)
+            for i, threshold in enumerate(thresholds)
+        ]
+        (PLOTS / f"accuracy_vs_{curve}_threshold.csv").write_text("\n".join(rows) + "\n")
+    (PLOTS / "angle_confusion.csv").write_text(
+        "actual,predicted\n" + "".join(f"{r['actual']},{r['predicted']}\n" for r in confusion)
+    )
+    overlay_dir = REPORTS / "overlays"
+    overlay_dir.mkdir(parents=True, exist_ok=True)
+    for old in overlay_dir.glob("*.png"):
+        old.unlink()
+    for file_name, picture in examples.items():
+        write_rgb(overlay_dir / file_name, picture)
+    report = render_report(metrics, name, params["augment"]["input"])
+    (REPORTS / "evaluation.md").write_text(report)
+
+    # Provenance, the evaluation's MLflow run, and promotion of the versions just trained.
+    protocol, fold, folds, seed = (split_params[k] for k in ("protocol", "fold", "folds", "seed"))
+    split_id = f"{name}:{protocol}:fold{fold}/{folds}:seed{seed}"
+    client = use_store(ROOT)
+    decisions = []
+    with mlflow.start_run(
+        experiment_id=experiment_id(ROOT, "maskgd-evaluation"),
+        run_name=f"{name}-evaluate",
+        tags=provenance_tags(ROOT, [str(prepared), str(segmented)]) | {"split": split_id},
+    ):
+        mlflow.log_params({"dataset": name, "split": split_id})
+        mlflow.log_metrics(flatten(metrics))
+        mlflow.log_artifact(str(REPORTS / "evaluation.md"))
+        mlflow.log_artifacts(str(overlay_dir), "overlays")
+        mlflow.log_artifacts(str(PLOTS), "plots")
+        primary = parts[0]
+        for model, metrics_file, score in (
+            (SEGMENTER, "metrics/train_segmenter.json", metrics["segmentation_iou"]),
+            (GRASP, "metrics/train_grasp_maskgd.json", metrics[primary]["maskgd"]),
+            (GRASP_WHOLE_IMAGE, "metrics/train_grasp_whole_image.json", metrics[primary]["whole_image"]),
+        ):
+            version = json.loads(Path(metrics_file).read_text())["registered_version"]
+            extra = {
+                f"accuracy_{kind}": str(metrics[kind].get("maskgd" if model == GRASP else "whole_image"))
+                for kind in parts
+                if model != SEGMENTER
+            }
+            decisions.append(vars(record_and_promote(client, model, version, score, f"{split_id}:{primary}", extra)))
+    write_json(REPORTS / "promotion.json", {"decisions": decisions})
+    print(report)
+    print(json.dumps(decisions, indent=2))
+
+
+def flatten(tree: dict, prefix: str = "") -> dict[str, float]:
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat |= flatten(value, f"{prefix}{key}.")
+        elif isinstance(value, int | float):
+            flat[f"{prefix}{key}"] = float(value)
+    return flat
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""Stages train_grasp and train_grasp_whole_image: the grasp detector on whitened or original views.
+
+`python pipelines/train_grasp.py maskgd` trains Mask-GD's stage 2 (on whitened views, selected on
+views whitened by the trained segmenter); `... whole_image` trains the same detector the same way on
+the original views: the "traditional" baseline of the paper's Table III.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import lightning as L
+import torch
+
+from maskgd.metrics import top1_accuracy
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model
+from maskgd.training.grasping import GraspDataModule, GraspLitModule
+from maskgd.training.run import TrainerConfig, fit
+
+from common import ROOT, dataset_params, load_params, write_json
+
+VARIANTS = {
+    # name: (registered model, checkpoint folder, whitening for training, for validation)
+    "maskgd": (GRASP, Path("models/grasp"), None, "predicted"),
+    "whole_image": (GRASP_WHOLE_IMAGE, Path("models/grasp_whole_image"), "none", "none"),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("variant", choices=sorted(VARIANTS))
+    variant = parser.parse_args().variant
+    params = load_params()
+    name, _ = dataset_params(params)
+    stage = params["train_grasp"]
+    registered, checkpoints, train_whitening, val_whitening = VARIANTS[variant]
+    train_whitening = train_whitening or stage["whiten_training_with"]
+    L.seed_everything(stage["seed"], workers=True)
+
+    prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
+    data_paths = [str(prepared)] + ([str(segmented)] if variant == "maskgd" else [])
+    tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"}
+    bins = stage["model"]["angle_bins"]
+    datamodule = GraspDataModule(
+        prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"], stage["num_workers"]
+    )
+    module = GraspLitModule(
+        model=stage["model"],
+        lr=stage["lr"],
+        weight_decay=stage["weight_decay"],
+        optimizer=stage["optimizer"],
+        warmup_steps=stage["warmup_steps"],
+        loss_weights=stage["loss_weights"],
+    )
+    result = fit(
+        module,
+        datamodule,
+        checkpoints,
+        settings={"variant": variant, "stage": stage, "trainer": params["trainer"], "data": tags},
+        trainer_config=TrainerConfig(**params["trainer"]),
+        max_epochs=stage["max_epochs"],
+        monitor="val/accuracy",
+        make_logger=lambda run_id: make_logger(ROOT, registered, f"{name}-{variant}", tags, run_id),
+        val_check_interval=stage["val_check_interval"],
+    )
+    best = GraspLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").eval()
+    val = datamodule.val_set
+    with torch.no_grad():
+        predictions = [
+            p
+            for i in range(0, len(val), 8)
+            for p in best.predict_top1([val[j][0] for j in range(i, min(i + 8, len(val)))])
+        ]
+    accuracy = top1_accuracy(predictions, val.grasps)
+    version = register_pytorch_model(ROOT, result.run_id, best.model, registered)
+    metrics = {
+        "val_accuracy": round(accuracy.accuracy, 4),
+        "val_images": accuracy.total,
+        "val_without_prediction": accuracy.without_prediction,
+        "epochs": result.epochs,
+        "train_seconds": round(result.seconds, 1),
+        "resumed": result.resumed,
+        "mlflow_run_id": result.run_id,
+        "registered_version": version.version,
+    }
+    write_json(f"metrics/train_grasp_{variant}.json", metrics)
+    print(json.dumps(metrics, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,198 @@
+"""Evaluation: top-1 predictions on test parts, threshold sweeps, angle confusion, latency, and the
+report laid out like the paper's tables.
+
+Every accuracy here goes through :mod:`maskgd.metrics`, the implementation training validates with.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from maskgd.grasp import Grasp, angle_difference, as_array, encode_angle
+from maskgd.masks import whiten
+from maskgd.metrics import jaccard_matrix, top1_accuracy
+from maskgd.models.detector import decode_detections
+from maskgd.models.segmenter import Segmenter
+
+JACCARD_THRESHOLDS = (0.20, 0.225, 0.25, 0.275, 0.30, 0.325, 0.35)
+ANGLE_THRESHOLDS = (10, 15, 20, 25, 30)
+
+# The Mask-GD paper's figures (accuracy in %), for the report.
+PAPER = {
+    "cornell": {"image_wise": {"rgb": 95.9, "rgd": 96.4}, "object_wise": {"rgb": 96.1, "rgd": 96.5}, "fps": 9.43},
+    "jacquard": {"rgb": 97.1, "rgd": 97.6},
+    "scene_change": {"traditional": (93.6, 89.4), "seg_grasp": (97.1, 96.8)},
+    "peers": {"Chu et al. (RGD)": (96.0, 96.1, 8.33), "ROI-GD": (93.6, 93.5, 25.16)},
+}
+
+
+def to_tensor(image: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float() / 255.0
+
+
+@torch.no_grad()
+def top1_predictions(
+    detector: torch.nn.Module, images: Sequence[np.ndarray], bins: int, batch_size: int = 8
+) -> list[Grasp | None]:
+    """The highest-scoring credible grasp of each image, or None."""
+    detector.eval()
+    predictions: list[Grasp | None] = []
+    for start in range(0, len(images), batch_size):
+        for detection in detector([to_tensor(image) for image in images[start : start + batch_size]]):
+            ranked = decode_detections(detection, bins)
+            predictions.append(ranked[0].grasp if ranked else None)
+    return predictions
+
+
+def threshold_sweeps(predictions: list[Grasp | None], truths: list[list[Grasp]]) -> dict[str, list[dict]]:
+    """Accuracy against the Jaccard threshold (angle fixed at 30) and the angle threshold (Jaccard
+    fixed at 0.25): the curves of the DVC plots."""
+    return {
+        "jaccard": [
+            {"threshold": t, "accuracy": top1_accuracy(predictions, truths, min_jaccard=t).accuracy}
+            for t in JACCARD_THRESHOLDS
+        ],
+        "angle": [
+            {"threshold": t, "accuracy": top1_accuracy(predictions, truths, max_angle=t).accuracy}
+            for t in ANGLE_THRESHOLDS
+        ],
+    }
+
+
+def angle_confusion(predictions: list[Grasp | None], truths: list[list[Grasp]], bins: int) -> list[dict]:
+    """(actual, predicted) angle bins per image with a prediction: the actual bin is that of the
+    truth the prediction overlaps most (the one it was meant to find)."""
+    rows = []
+    for prediction, image_truths in zip(predictions, truths, strict=True):
+        if prediction is None or not image_truths:
+            continue
+        overlap = jaccard_matrix([prediction], image_truths)[0]
+        nearest = image_truths[int(np.argmax(overlap))]
+        rows.append(
+            {"actual": int(encode_angle(nearest.theta, bins)), "predicted": int(encode_angle(prediction.theta, bins))}
+        )
+    return rows
+
+
+def ranked_examples(
+    predictions: list[Grasp | None], truths: list[list[Grasp]], count: int
+) -> tuple[list[int], list[int]]:
+    """Indices of the best and the worst images: by the best Jaccard index of the prediction with a
+    truth whose angle is within 30 degrees (no prediction ranks lowest)."""
+    scores = []
+    for prediction, image_truths in zip(predictions, truths, strict=True):
+        if prediction is None:
+            scores.append(-1.0)
+            continue
+        overlap = jaccard_matrix([prediction], image_truths)[0]
+        close = angle_difference(prediction.theta, as_array(image_truths)[:, 2]) < 30
+        scores.append(float(overlap[close].max()) if close.any() else 0.0)
+    order = list(np.argsort(scores))
+    return order[::-1][:count], order[:count]
+
+
+@dataclass(frozen=True)
+class Latency:
+    segment_ms: float
+    detect_ms: float
+
+    @property
+    def total_ms(self) -> float:
+        return self.segment_ms + self.detect_ms
+
+    @property
+    def fps(self) -> float:
+        return 1000.0 / self.total_ms
+
+
+@torch.no_grad()
+def measure_latency(
+    segmenter: Segmenter, detector: torch.nn.Module, images: Sequence[np.ndarray], warmup: int = 3
+) -> Latency:
+    """Per-image time of each stage at batch 1, after a warm-up: mask, whiten, detect."""
+    segmenter.eval()
+    detector.eval()
+    for image in images[:warmup]:
+        detector([to_tensor(whiten(image, segmenter.predict_masks(to_tensor(image)[None])[0].numpy()))])
+    segment_s = detect_s = 0.0
+    for image in images:
+        start = time.perf_counter()
+        white = whiten(image, segmenter.predict_masks(to_tensor(image)[None])[0].numpy())
+        middle = time.perf_counter()
+        detector([to_tensor(white)])
+        segment_s += middle - start
+        detect_s += time.perf_counter() - middle
+    return Latency(1000 * segment_s / len(images), 1000 * detect_s / len(images))
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.1f}"
+
+
+def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
+    """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours."""
+    iw, ow, shift = metrics.get("image_wise", {}), metrics.get("object_wise", {}), metrics.get("background_shift", {})
+    paper_iw, paper_ow = PAPER["cornell"]["image_wise"], PAPER["cornell"]["object_wise"]
+    lines = [
+        f"# Evaluation on `{dataset}` ({input_kind.upper()} input)",
+        "",
+        "Top-1 rectangle metric (angle within 30 degrees, Jaccard above 0.25), accuracy in %. The paper's figures",
+        "are for the real Cornell and Jacquard datasets on a GPU; ours are for the data and profile named above.",
+        "",
+        "## Table I: image-wise and object-wise accuracy",
+        "",
+        "| method | image-wise | object-wise | FPS |",
+        "|---|---|---|---|",
+        f"| **ours: Mask-GD (predicted masks)** | {_pct(iw.get('maskgd'))} | {_pct(ow.get('maskgd'))} | "
+        f"{metrics.get('fps', 0):.1f} (CPU) |",
+        f"| ours: Mask-GD with ground-truth masks (upper bound) | {_pct(iw.get('maskgd_gt_mask'))} | "
+        f"{_pct(ow.get('maskgd_gt_mask'))} | - |",
+        f"| ours: whole-image detector | {_pct(iw.get('whole_image'))} | {_pct(ow.get('whole_image'))} | - |",
+        f"| paper: Mask-GD, Cornell RGB | {paper_iw['rgb']} | {paper_ow['rgb']} | {PAPER['cornell']['fps']} (GPU) |",
+        f"| paper: Mask-GD, Cornell RGD | {paper_iw['rgd']} | {paper_ow['rgd']} | - |",
+    ]
+    lines += [f"| paper: {name} | {a} | {b} | {fps} |" for name, (a, b, fps) in PAPER["peers"].items()]
+    lines += [
+        "",
+        "## Table II: Jacquard (paper)",
+        "",
+        "| input | paper |",
+        "|---|---|",
+        f"| RGB | {PAPER['jacquard']['rgb']} |",
+        f"| RGD | {PAPER['jacquard']['rgd']} |",
+        "",
+        "## Table III: change of background",
+        "",
+        "The same test scenes before and after the background changes (ours: the other synthetic background",
+        "family; the paper: trained on Jacquard, tested on Cornell).",
+        "",
+        "| method | before | after | drop |",
+        "|---|---|---|---|",
+    ]
+    before = {"maskgd": iw.get("maskgd"), "whole_image": iw.get("whole_image")}
+    pooled = metrics.get("pooled_test", {})
+    for key, label in (("maskgd", "ours: Mask-GD"), ("whole_image", "ours: whole-image detector")):
+        start, after = pooled.get(key, before[key]), shift.get(key)
+        drop = "-" if start is None or after is None else f"{100 * (start - after):.1f}"
+        lines.append(f"| {label} | {_pct(start)} | {_pct(after)} | {drop} |")
+    (t_before, t_after), (s_before, s_after) = PAPER["scene_change"]["traditional"], PAPER["scene_change"]["seg_grasp"]
+    lines += [
+        f"| paper: traditional detector | {t_before} | {t_after} | {t_before - t_after:.1f} |",
+        f"| paper: Seg + Grasp | {s_before} | {s_after} | {s_before - s_after:.1f} |",
+        "",
+        f"Segmentation IoU of the predicted masks on the test views: {metrics.get('segmentation_iou', 0):.3f}"
+        + (
+            f"; on the background-shift views: {metrics['segmentation_iou_background_shift']:.3f}."
+            if "segmentation_iou_background_shift" in metrics
+            else "."
+        ),
+        f"Latency per image at batch 1 (CPU): segmentation {metrics.get('latency_ms', {}).get('segment', 0):.1f} ms, "
+        f"detection {metrics.get('latency_ms', {}).get('detect', 0):.1f} ms.",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,175 @@
+"""Stage 2: the grasp detector, a Faster R-CNN assembled from torchvision's detection parts.
+
+After Chu et al., as Mask-GD uses it:
+
+* backbone: a ResNet (18/34/50/101) cut after ``layer3``, the shared stride-16 map;
+* grasp proposal network: torchvision's RPN with 3 scales x 3 aspect ratios of anchors on that map;
+* RoIAlign (7x7) of the proposals, then ``layer4`` and average pooling as the box head;
+* predictor: ``bins + 1`` classes (angle bins and background) with class-specific box regression.
+
+A grasp is an angle class plus the axis-aligned box of its un-rotated rectangle
+(:func:`maskgd.grasp.to_detection_targets`), which is what lets a standard detector find rotated
+rectangles. A detection is credible only where its angle class beats the background class of the
+same proposal (the paper's rule), which :class:`CredibleGraspHeads` applies in place of torchvision's
+fixed score threshold; boxes are not clipped to the image, since an un-rotated box may rightly
+reach past it.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchvision.models import ResNet18_Weights, ResNet34_Weights, ResNet50_Weights, ResNet101_Weights, resnet
+from torchvision.models.detection import FasterRCNN
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor
+from torchvision.models.detection.roi_heads import RoIHeads
+from torchvision.models.detection.rpn import AnchorGenerator
+from torchvision.ops import MultiScaleRoIAlign, batched_nms, remove_small_boxes
+from torchvision.ops.misc import FrozenBatchNorm2d
+
+from maskgd.grasp import DEFAULT_ANGLE_BINS, Grasp, from_detections
+from maskgd.models.weights import apply_weights, load_weights
+
+RESNETS = {
+    18: (resnet.resnet18, ResNet18_Weights.IMAGENET1K_V1),
+    34: (resnet.resnet34, ResNet34_Weights.IMAGENET1K_V1),
+    50: (resnet.resnet50, ResNet50_Weights.IMAGENET1K_V2),
+    101: (resnet.resnet101, ResNet101_Weights.IMAGENET1K_V2),
+}
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """``image_size``: the side the detector's transform resizes inputs to (Chu upscales to 600);
+    ``anchor_sizes`` and ``aspect_ratios`` (height / width) in those pixels; ``sampled_rois``:
+    proposals per image the box head trains on (its cost grows with them)."""
+
+    depth: int = 101
+    pretrained: str = "none"
+    angle_bins: int = DEFAULT_ANGLE_BINS
+    image_size: int = 600
+    anchor_sizes: tuple[float, float, float] = (32.0, 64.0, 128.0)
+    aspect_ratios: tuple[float, float, float] = (0.5, 1.0, 2.0)
+    rpn_batch_size_per_image: int = 256
+    rpn_post_nms_top_n_train: int = 2000
+    rpn_post_nms_top_n_test: int = 300
+    sampled_rois: int = 128
+    nms_thresh: float = 0.3
+    detections_per_img: int = 20
+
+    def __post_init__(self) -> None:
+        if self.depth not in RESNETS:
+            raise ValueError(f"depth must be one of {sorted(RESNETS)}, got {self.depth}")
+        if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
+            raise ValueError("the grasp proposal network uses 3 anchor scales x 3 aspect ratios")
+
+
+class CredibleGraspHeads(RoIHeads):
+    """torchvision's RoI heads, with the paper's credibility rule in post-processing."""
+
+    def postprocess_detections(self, class_logits, box_regression, proposals, image_shapes):
+        num_classes = class_logits.shape[-1]
+        per_image = [len(p) for p in proposals]
+        all_boxes = self.box_coder.decode(box_regression, proposals).reshape(-1, num_classes, 4).split(per_image)
+        all_scores = F.softmax(class_logits, -1).split(per_image)
+        results_boxes, results_scores, results_labels = [], [], []
+        for boxes, scores in zip(all_boxes, all_scores, strict=True):
+            labels = torch.arange(num_classes, device=scores.device).expand_as(scores)
+            credible = scores[:, 1:] > scores[:, :1]  # the angle class beats this proposal's background
+            boxes, scores, labels = boxes[:, 1:][credible], scores[:, 1:][credible], labels[:, 1:][credible]
+            keep = remove_small_boxes(boxes, min_size=1e-2)
+            boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
+            keep = batched_nms(boxes, scores, labels, self.nms_thresh)[: self.detections_per_img]
+            results_boxes.append(boxes[keep])
+            results_scores.append(scores[keep])
+            results_labels.append(labels[keep])
+        return results_boxes, results_scores, results_labels
+
+
+class _Backbone(nn.Sequential):
+    """ResNet stem and ``layer1..3``: the shared stride-16 feature map."""
+
+    def __init__(self, net: resnet.ResNet) -> None:
+        super().__init__(
+            OrderedDict(
+                (name, getattr(net, name)) for name in ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3")
+            )
+        )
+        self.out_channels = net.layer4[0].conv1.in_channels
+
+
+class _Layer4Head(nn.Module):
+    """``layer4`` and global average pooling: each RoI becomes one feature vector."""
+
+    def __init__(self, net: resnet.ResNet) -> None:
+        super().__init__()
+        self.layer4 = net.layer4
+        self.out_channels = net.fc.in_features
+
+    def forward(self, rois: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(F.adaptive_avg_pool2d(self.layer4(rois), 1), 1)
+
+
+def build_detector(config: DetectorConfig) -> FasterRCNN:
+    builder, imagenet = RESNETS[config.depth]
+    state = load_weights(config.pretrained, imagenet)
+    # Pretrained statistics are kept as they are (frozen batch norm), as torchvision's detectors do.
+    net = builder(weights=None, norm_layer=FrozenBatchNorm2d if state is not None else nn.BatchNorm2d)
+    if state is not None:
+        apply_weights(net, state, config.pretrained)
+    backbone, box_head = _Backbone(net), _Layer4Head(net)
+    roi_pool = MultiScaleRoIAlign(featmap_names=["0"], output_size=7, sampling_ratio=2)
+    predictor = FastRCNNPredictor(box_head.out_channels, config.angle_bins + 1)
+    box_settings = dict(
+        fg_iou_thresh=0.5,
+        bg_iou_thresh=0.5,
+        batch_size_per_image=config.sampled_rois,
+        positive_fraction=0.25,
+        bbox_reg_weights=None,
+        score_thresh=0.0,
+        nms_thresh=config.nms_thresh,
+        detections_per_img=config.detections_per_img,
+    )
+    model = FasterRCNN(
+        backbone,
+        min_size=config.image_size,
+        max_size=config.image_size,
+        rpn_anchor_generator=AnchorGenerator(
+            sizes=(tuple(config.anchor_sizes),), aspect_ratios=(tuple(config.aspect_ratios),)
+        ),
+        rpn_batch_size_per_image=config.rpn_batch_size_per_image,
+        rpn_post_nms_top_n_train=config.rpn_post_nms_top_n_train,
+        rpn_post_nms_top_n_test=config.rpn_post_nms_top_n_test,
+        box_roi_pool=roi_pool,
+        box_head=box_head,
+        box_predictor=predictor,
+    )
+    model.roi_heads = CredibleGraspHeads(roi_pool, box_head, predictor, **box_settings)
+    return model
+
+
+@dataclass(frozen=True)
+class ScoredGrasp:
+    grasp: Grasp
+    score: float
+
+
+def decode_detections(detection: dict[str, torch.Tensor], bins: int = DEFAULT_ANGLE_BINS) -> list[ScoredGrasp]:
+    """One image's detections as grasps, best first (the first is the top-1 prediction)."""
+    order = torch.argsort(detection["scores"], descending=True)
+    labels = detection["labels"][order].cpu().numpy()
+    if len(labels) == 0:
+        return []
+    boxes = detection["boxes"][order].detach().cpu().numpy().astype(np.float64)
+    scores = detection["scores"][order].detach().cpu().numpy()
+    grasps = from_detections(labels, boxes, bins)
+    return [
+        ScoredGrasp(Grasp(*row), float(score))
+        for row, score in zip(grasps, scores, strict=True)
+        if row[3] > 0 and row[4] > 0
+    ]

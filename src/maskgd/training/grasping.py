@@ -1,0 +1,196 @@
+"""Stage 2's training: the grasp DataModule and the detector LightningModule.
+
+What the detector sees is chosen by ``whiten``: ``labels`` (views whitened with their labelled
+masks), ``predicted`` (whitened by the trained segmenter, what Mask-GD sees at test time) or
+``none`` (the original image: the whole-image baseline).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from maskgd.data.images import read_mask, read_rgb
+from maskgd.data.prepared import read_index
+from maskgd.grasp import Grasp, as_array, to_detection_targets
+from maskgd.masks import whiten
+from maskgd.metrics import image_successes
+from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
+from maskgd.overlays import draw_grasps
+
+WHITENING = ("labels", "predicted", "none")
+
+
+class GraspViews(Dataset):
+    """A part's views as detector inputs (0-1 float tensors) and targets (angle labels, boxes)."""
+
+    def __init__(self, prepared_part: Path, segmented_part: Path | None, whitening: str, bins: int) -> None:
+        if whitening not in WHITENING:
+            raise ValueError(f"whitening must be one of {WHITENING}, got {whitening!r}")
+        if whitening == "predicted" and segmented_part is None:
+            raise ValueError("predicted whitening needs the segment stage's output")
+        self.records = read_index(prepared_part)
+        images = []
+        for record in self.records:
+            if whitening == "predicted":
+                image = read_rgb(segmented_part / "images" / f"{record.key}.png")
+            else:
+                image = read_rgb(prepared_part / "images" / f"{record.key}.png")
+                if whitening == "labels":
+                    image = whiten(image, read_mask(prepared_part / "masks" / f"{record.key}.png"))
+            images.append(image)
+        self.images = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).contiguous()
+        self.grasps = [record.grasp_list for record in self.records]
+        self.bins = bins
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor], int]:
+        labels, boxes = to_detection_targets(as_array(self.grasps[index]), self.bins)
+        target = {"boxes": torch.from_numpy(boxes).float(), "labels": torch.from_numpy(labels)}
+        return self.images[index].float() / 255.0, target, index
+
+
+def collate(batch):
+    images, targets, indices = zip(*batch, strict=True)
+    return list(images), list(targets), list(indices)
+
+
+class GraspDataModule(L.LightningDataModule):
+    def __init__(
+        self,
+        prepared_dir: Path,
+        segmented_dir: Path | None,
+        train_whitening: str,
+        val_whitening: str,
+        bins: int,
+        batch_size: int = 4,
+        num_workers: int = 0,
+    ) -> None:
+        super().__init__()
+        self.prepared_dir, self.segmented_dir = Path(prepared_dir), segmented_dir and Path(segmented_dir)
+        self.train_whitening, self.val_whitening = train_whitening, val_whitening
+        self.bins, self.batch_size, self.num_workers = bins, batch_size, num_workers
+
+    def _part(self, name: str, whitening: str) -> GraspViews:
+        segmented = self.segmented_dir / name if self.segmented_dir is not None else None
+        return GraspViews(self.prepared_dir / name, segmented, whitening, self.bins)
+
+    def setup(self, stage: str | None = None) -> None:
+        self.train_set = self._part("train", self.train_whitening)
+        self.val_set = self._part("val", self.val_whitening)
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(
+            self.train_set,
+            self.batch_size,
+            shuffle=True,
+            num_workers=self.num_workers,
+            collate_fn=collate,
+            drop_last=True,
+        )
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(self.val_set, self.batch_size, num_workers=self.num_workers, collate_fn=collate)
+
+
+class GraspLitModule(L.LightningModule):
+    """Loss: torchvision's RPN and box losses (the paper's L_gpn + L_gcr), weighted; validation:
+    top-1 rectangle-metric accuracy."""
+
+    def __init__(
+        self,
+        model: dict,
+        lr: float = 3e-4,
+        weight_decay: float = 1e-4,
+        optimizer: str = "adamw",
+        warmup_steps: int = 50,
+        loss_weights: dict[str, float] | None = None,
+        overlay_samples: int = 8,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.config = DetectorConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in model.items()})
+        self.model = build_detector(self.config)
+        self.loss_weights = {
+            "loss_objectness": 1.0,
+            "loss_rpn_box_reg": 1.0,
+            "loss_classifier": 1.0,
+            "loss_box_reg": 1.0,
+        } | (loss_weights or {})
+        self._successes: list[bool] = []
+
+    def forward(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
+        return self.model(images)
+
+    def training_step(self, batch, batch_index: int) -> torch.Tensor:
+        images, targets, _ = batch
+        losses = self.model(images, targets)
+        loss = sum(self.loss_weights[name] * value for name, value in losses.items())
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite training loss {loss.item()} at step {self.global_step}: {losses}")
+        self.log_dict({f"train/{name}": value for name, value in losses.items()}, batch_size=len(images))
+        self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True, batch_size=len(images))
+        return loss
+
+    def predict_top1(self, images: list[torch.Tensor]) -> list[Grasp | None]:
+        detections = self.model(images)
+        return [
+            (ranked[0].grasp if ranked else None)
+            for ranked in (decode_detections(d, self.config.angle_bins) for d in detections)
+        ]
+
+    def validation_step(self, batch, batch_index: int) -> None:
+        images, _, indices = batch
+        predictions = self.predict_top1(images)
+        truths = [self.trainer.datamodule.val_set.grasps[i] for i in indices]
+        self._successes.extend(image_successes(predictions, truths).tolist())
+        if batch_index == 0:
+            self._overlay = (images[: self.hparams.overlay_samples], predictions, truths)
+
+    def on_validation_epoch_end(self) -> None:
+        accuracy = float(np.mean(self._successes)) if self._successes else 0.0
+        self._successes.clear()
+        self.log("val/accuracy", accuracy, prog_bar=True, sync_dist=True)
+        logger = self.logger
+        if (
+            logger is not None
+            and hasattr(logger, "run_id")
+            and not self.trainer.sanity_checking
+            and self.global_rank == 0
+        ):
+            images, predictions, truths = self._overlay
+            tiles = []
+            for image, prediction, truth in zip(images, predictions, truths, strict=False):
+                tile = draw_grasps((image.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8), truth, dim=True)
+                tiles.append(draw_grasps(tile, [prediction] if prediction else [], thickness=2))
+            logger.experiment.log_image(
+                logger.run_id,
+                np.concatenate(tiles, axis=1),
+                artifact_file=f"overlays/epoch_{self.current_epoch:03d}.png",
+            )
+
+    def configure_optimizers(self):
+        parameters = [p for p in self.parameters() if p.requires_grad]
+        if self.hparams.optimizer == "sgd":
+            optimizer = torch.optim.SGD(
+                parameters, lr=self.hparams.lr, momentum=0.9, weight_decay=self.hparams.weight_decay
+            )
+        else:
+            optimizer = torch.optim.AdamW(parameters, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warmup = min(self.hparams.warmup_steps, total // 2)
+
+        def factor(step: int) -> float:  # linear warm-up, then cosine decay to zero
+            if step < warmup:
+                return (step + 1) / warmup
+            return 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}

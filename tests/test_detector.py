@@ -1,0 +1,115 @@
+import mlflow
+import pytest
+import torch
+
+from maskgd.grasp import Grasp, angle_difference, as_array, to_detection_targets
+from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
+from maskgd.tracking import GRASP, make_logger, register_pytorch_model, use_store
+from maskgd.training.grasping import GraspDataModule, GraspLitModule, GraspViews
+from maskgd.training.run import TrainerConfig, fit
+
+TINY = {
+    "depth": 18,
+    "image_size": 64,
+    "anchor_sizes": [8, 16, 32],
+    "aspect_ratios": [0.25, 0.5, 1.0],
+    "rpn_post_nms_top_n_train": 100,
+    "rpn_post_nms_top_n_test": 20,
+    "sampled_rois": 16,
+}
+
+
+@pytest.mark.parametrize("depth", [18, 34, 50, 101])
+def test_every_depth_builds_and_detects(depth):
+    model = build_detector(DetectorConfig(depth=depth, image_size=64)).eval()
+    assert model.roi_heads.box_predictor.cls_score.out_features == 20  # 19 angle classes + background
+    assert model.roi_heads.box_predictor.bbox_pred.out_features == 80  # class-specific boxes
+    with torch.no_grad():
+        (detection,) = model([torch.rand(3, 64, 64)])
+    assert set(detection) == {"boxes", "labels", "scores"}
+    assert (detection["labels"] >= 1).all()
+
+
+def test_detection_targets_decode_back_to_the_grasps(prepared_root):
+    views = GraspViews(prepared_root / "train", None, "labels", bins=19)
+    image, target, index = views[0]
+    assert image.shape == (3, 64, 64) and 0 <= image.min() and image.max() <= 1
+    scores = torch.linspace(1, 0.5, len(target["labels"]))
+    decoded = decode_detections({"boxes": target["boxes"], "labels": target["labels"], "scores": scores})
+    for scored, truth in zip(decoded, views.grasps[index], strict=True):
+        assert (scored.grasp.x, scored.grasp.y) == pytest.approx((truth.x, truth.y), abs=1e-4)
+        assert (scored.grasp.w, scored.grasp.h) == pytest.approx((truth.w, truth.h), abs=1e-4)
+        assert angle_difference(scored.grasp.theta, truth.theta) <= 90 / 19 + 1e-6
+    assert decoded[0].score == pytest.approx(1.0)
+
+
+def test_only_credible_detections_survive():
+    model = build_detector(DetectorConfig(depth=18, image_size=64))
+    heads = model.roi_heads
+    proposals = [torch.tensor([[10.0, 10, 30, 20], [30, 30, 50, 40]])]
+    logits = torch.full((2, 20), -5.0)
+    logits[0, 0], logits[0, 3] = 4.0, 2.0  # background beats angle class 3: not credible
+    logits[1, 0], logits[1, 7] = 1.0, 3.0  # angle class 7 beats background
+    boxes, scores, labels = heads.postprocess_detections(logits, torch.zeros(2, 80), proposals, [(64, 64)])
+    assert labels[0].tolist() == [7]
+    torch.testing.assert_close(boxes[0][0], proposals[0][1])
+    # A box reaching past the image is kept as it is: the un-rotated box of a rotated grasp may.
+    wide = [torch.tensor([[-20.0, 10, 90, 20]])]
+    boxes, _, _ = heads.postprocess_detections(logits[1:], torch.zeros(1, 80), wide, [(64, 64)])
+    torch.testing.assert_close(boxes[0][0], wide[0][0])
+
+
+def test_whitening_modes(prepared_root):
+    plain = GraspViews(prepared_root / "val", None, "none", 19)
+    white = GraspViews(prepared_root / "val", None, "labels", 19)
+    assert (white.images == 255).float().mean() > (plain.images == 255).float().mean() + 0.5
+    with pytest.raises(ValueError, match="segment stage"):
+        GraspViews(prepared_root / "val", None, "predicted", 19)
+
+
+def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root, tmp_path):
+    torch.manual_seed(0)
+    datamodule = GraspDataModule(prepared_root, None, "labels", "labels", bins=19, batch_size=3)
+    module = GraspLitModule(model=TINY, lr=1e-3)
+    datamodule.setup()
+    images, targets, _ = next(iter(datamodule.train_dataloader()))
+    module.train()
+    before = sum(module.model(images, targets).values()).item()
+    result = fit(
+        module,
+        datamodule,
+        tmp_path / "checkpoints",
+        {"tiny": True},
+        TrainerConfig(),
+        max_epochs=4,
+        monitor="val/accuracy",
+        make_logger=lambda run_id: make_logger(mlflow_root, GRASP, "test", {"git_commit": "x"}, run_id),
+    )
+    module.train()
+    after = sum(module.model(images, targets).values()).item()
+    assert after < before
+
+    run = use_store(mlflow_root).get_run(result.run_id)
+    assert {"train/loss_epoch", "val/accuracy", "train/loss_classifier"} <= set(run.data.metrics)
+    best = GraspLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").eval()
+    version = register_pytorch_model(mlflow_root, result.run_id, best.model, GRASP)
+    loaded = mlflow.pytorch.load_model(f"models:/{GRASP}/{version.version}").eval()
+    val = datamodule.val_set
+    inputs = [val[i][0] for i in range(len(val))]
+    with torch.no_grad():
+        ours = [decode_detections(d) for d in best.model(inputs)]
+        theirs = [decode_detections(d) for d in loaded(inputs)]
+    assert [[s.grasp for s in d] for d in ours] == [[s.grasp for s in d] for d in theirs]
+
+
+def test_non_finite_loss_stops_training(prepared_root):
+    module = GraspLitModule(model=TINY, loss_weights={"loss_classifier": float("nan")})
+    datamodule = GraspDataModule(prepared_root, None, "labels", "labels", bins=19, batch_size=3)
+    datamodule.setup()
+    with pytest.raises(FloatingPointError, match="non-finite training loss"):
+        module.training_step(next(iter(datamodule.train_dataloader())), 0)
+
+
+def test_targets_of_grasp_lists():
+    labels, boxes = to_detection_targets(as_array([Grasp(10, 10, 45, 20, 6)]))
+    assert labels.tolist() == [15] and boxes.tolist() == [[0.0, 7.0, 20.0, 13.0]]

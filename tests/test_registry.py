@@ -1,0 +1,80 @@
+import threading
+
+import pytest
+
+from maskgd.cli import main as cli
+from maskgd.evaluation import render_report
+from maskgd.registry import CHALLENGER, CHAMPION, RegistryError, describe, promote, record_and_promote
+from maskgd.tracking import use_store
+
+
+@pytest.fixture
+def registry(mlflow_root):
+    client = use_store(mlflow_root)
+    client.create_registered_model("m")
+    for _ in range(4):
+        client.create_model_version("m", source=str(mlflow_root / "artifact"))
+    return client
+
+
+def aliases(client):
+    versions = (client.get_model_version("m", v.version) for v in client.search_model_versions("name='m'"))
+    return {str(v.version): sorted(v.aliases) for v in versions}
+
+
+def test_first_becomes_champion_better_replaces_worse_stays_challenger(registry):
+    assert record_and_promote(registry, "m", "1", 0.90, "s").promoted
+    assert aliases(registry)["1"] == [CHALLENGER, CHAMPION]
+    worse = record_and_promote(registry, "m", "2", 0.85, "s")
+    assert not worse.promoted and worse.champion_before == "1" and worse.champion_score_before == 0.90
+    assert aliases(registry) == {"1": [CHAMPION], "2": [CHALLENGER], "3": [], "4": []}
+    assert record_and_promote(registry, "m", "3", 0.90, "s").promoted  # ties go to the newer version
+    assert aliases(registry)["3"] == [CHALLENGER, CHAMPION]
+    # A champion measured on another split cannot be compared: the new measurement takes over.
+    assert record_and_promote(registry, "m", "4", 0.10, "other split").promoted
+    assert registry.get_model_version("m", "4").tags["test_split"] == "other split"
+
+
+def test_missing_versions_are_refused(registry, mlflow_root, capsys):
+    with pytest.raises(RegistryError, match="no version 9"):
+        record_and_promote(registry, "m", "9", 1.0, "s")
+    with pytest.raises(RegistryError, match="no version 9"):
+        promote(registry, "m", "9")
+    assert cli(["promote", "m", "9", "--root", str(mlflow_root)]) == 1
+    assert "model 'm' has no version 9" in capsys.readouterr().err
+    assert cli(["promote", "m", "2", "--root", str(mlflow_root)]) == 0
+    assert aliases(registry)["2"] == [CHAMPION]
+    assert cli(["models", "--root", str(mlflow_root)]) == 0
+    assert "champion" in capsys.readouterr().out
+
+
+def test_concurrent_promotions_leave_one_champion(registry):
+    threads = [
+        threading.Thread(target=record_and_promote, args=(registry, "m", str(v), 0.5 + v / 10, "s"))
+        for v in (1, 2, 3, 4)
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    holders = [v for v, a in aliases(registry).items() if CHAMPION in a]
+    assert len(holders) == 1 and len([v for v, a in aliases(registry).items() if CHALLENGER in a]) == 1
+    rows = describe(registry)
+    assert [r["version"] for r in rows] == ["4", "3", "2", "1"] and all(r["score"] for r in rows)
+
+
+def test_report_renders_like_the_paper_tables():
+    metrics = {
+        "image_wise": {"maskgd": 0.95, "maskgd_gt_mask": 0.97, "whole_image": 0.9},
+        "object_wise": {"maskgd": 0.93, "maskgd_gt_mask": 0.96, "whole_image": 0.88},
+        "pooled_test": {"maskgd": 0.94, "whole_image": 0.89},
+        "background_shift": {"maskgd": 0.91, "whole_image": 0.7},
+        "segmentation_iou": 0.96,
+        "fps": 12.5,
+        "latency_ms": {"segment": 15.0, "detect": 65.0},
+    }
+    report = render_report(metrics, "synthetic", "rgb")
+    assert "| **ours: Mask-GD (predicted masks)** | 95.0 | 93.0 | 12.5 (CPU) |" in report
+    assert "| ours: whole-image detector | 89.0 | 70.0 | 19.0 |" in report
+    assert "| paper: Seg + Grasp | 97.1 | 96.8 | 0.3 |" in report
+    assert "Table II" in report and "96.4" in report
