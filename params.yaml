@@ -57,7 +57,7 @@ split:
   protocol: joint       # joint (one model, image- and object-wise tests), image_wise or object_wise
   folds: 5              # 4:1; k-fold cross-validation: dvc exp run -S split.fold=1 ... 4
   fold: 0
-  val_fraction: 0.1
+  val_fraction: 0.15
   seed: 0
   background_shift: true  # synthetic data: the test scenes again on the other background family
 
@@ -83,7 +83,7 @@ trainer:
   devices: 1
   strategy: auto
   num_nodes: 1
-  precision: 32-true
+  precision: bf16-mixed   # bf16 autocast: 1.3x faster training on this CPU than 32-true
 
 train_segmenter:
   model:

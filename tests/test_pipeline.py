@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
+
 from conftest import REPO
 
 
@@ -88,6 +90,55 @@ def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
     assert len(json.loads((project / "data/prepared/synthetic/train/index.json").read_text())) == 3 * len(
         split["train"]
     )
+
+
+TINY_TRAINING = {
+    "augment.size": 64,
+    "train_segmenter.model.width": 0.125,
+    "train_segmenter.model.decoder_channels": [8, 8, 16, 16],
+    "train_segmenter.model.input_size": 48,
+    "train_segmenter.max_epochs": 1,
+    "train_segmenter.batch_size": 4,
+    "train_grasp.model.image_size": 64,
+    "train_grasp.model.anchor_sizes": [8, 16, 32],
+    "train_grasp.model.rpn_post_nms_top_n_train": 100,
+    "train_grasp.model.sampled_rois": 16,
+    "train_grasp.max_epochs": 1,
+    "train_grasp.val_check_interval": 1.0,
+    "train_grasp.batch_size": 2,
+    "evaluate.latency_images": 3,
+    "evaluate.overlays": 1,
+}
+
+
+def test_repro_trains_evaluates_tracks_and_promotes(project):
+    for key, value in TINY_TRAINING.items():
+        set_param(project, key, value)
+    dvc(project, "repro", "evaluate")
+    metrics = json.loads((project / "metrics/evaluate.json").read_text())
+    for kind in ("image_wise", "object_wise"):
+        assert set(metrics[kind]) == {"maskgd", "maskgd_gt_mask", "whole_image", "images"}
+        assert all(0 <= metrics[kind][key] <= 1 for key in ("maskgd", "maskgd_gt_mask", "whole_image"))
+    assert set(metrics["background_shift"]) == {"maskgd", "whole_image", "images"}
+    assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
+    assert "Table III" in (project / "reports/evaluation.md").read_text()
+    assert list((project / "reports/overlays").glob("*.png"))
+    assert "evaluate.json" in dvc(project, "metrics", "show")
+    dvc(project, "plots", "show", "--out", "plots_html")
+
+    client = use_store(project)  # the stages found the store through the repository root
+    for name in (SEGMENTER, GRASP, GRASP_WHOLE_IMAGE):
+        assert client.get_model_version_by_alias(name, "champion").version == 1
+    run = client.get_run(json.loads((project / "metrics/train_grasp_maskgd.json").read_text())["mlflow_run_id"])
+    assert run.data.tags["data.data/prepared/synthetic"] and run.data.tags["git_commit"]
+    assert "val/accuracy" in run.data.metrics
+
+
+def test_an_experiment_runs_and_is_compared(project):
+    dvc(project, "repro", "split")
+    dvc(project, "exp", "run", "split", "-S", "split.seed=5", "-n", "seed5")
+    shown = dvc(project, "exp", "show", "--no-pager", "--csv")
+    assert "seed5" in shown and "split.seed" in shown.splitlines()[0]
 
 
 def test_data_versions_push_to_and_pull_from_a_remote(project, tmp_path):

@@ -61,7 +61,9 @@ def record_and_promote(
     current_score = None
     if current is not None and current.tags.get(SPLIT_TAG) == split and SCORE_TAG in current.tags:
         current_score = float(current.tags[SCORE_TAG])
-    promoted = current is None or current_score is None or score >= current_score or str(current.version) == str(version)
+    promoted = (
+        current is None or current_score is None or score >= current_score or str(current.version) == str(version)
+    )
     if promoted:
         client.set_registered_model_alias(name, CHAMPION, str(version))
     return Decision(name, str(version), score, str(current.version) if current else None, current_score, promoted)

@@ -59,7 +59,7 @@ class SyntheticConfig:
     max_opening: float = 110.0
     jaw_size: tuple[float, float] = (18.0, 32.0)
     finger_margin: float = 6.0
-    max_grasps: int = 8
+    max_grasps: int = 10
     max_negatives: int = 4
     depth_format: str = "tiff"
     first_image_id: int = 100
@@ -298,8 +298,10 @@ def _edge_normals(parts: list[np.ndarray], rng: np.random.Generator) -> np.ndarr
     normals = []
     for part in parts:
         edges = np.roll(part, -1, axis=0) - part
-        if len(part) > 12:  # round: every direction is a normal
-            normals.extend(rng.uniform(-90, 90, 4))
+        if len(part) > 12:
+            # Round: every direction is a normal. Label them 30 degrees apart, so that any grasp across
+            # the part is within 15 degrees of a labelled one (sparse labels would fail good grasps).
+            normals.extend(rng.uniform(0, 30) + np.arange(-90, 90, 30))
             continue
         # Edge direction (dx, dy) has the normal (dy, -dx); the angle is counter-clockwise on screen.
         normals.extend(np.degrees(np.arctan2(edges[:, 0], edges[:, 1])))

@@ -165,8 +165,9 @@ def decode_detections(detection: dict[str, torch.Tensor], bins: int = DEFAULT_AN
     labels = detection["labels"][order].cpu().numpy()
     if len(labels) == 0:
         return []
-    boxes = detection["boxes"][order].detach().cpu().numpy().astype(np.float64)
-    scores = detection["scores"][order].detach().cpu().numpy()
+    # float(): under bf16 autocast the heads return bfloat16, which numpy has no type for.
+    boxes = detection["boxes"][order].detach().float().cpu().numpy().astype(np.float64)
+    scores = detection["scores"][order].detach().float().cpu().numpy()
     grasps = from_detections(labels, boxes, bins)
     return [
         ScoredGrasp(Grasp(*row), float(score))
