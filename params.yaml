@@ -124,7 +124,7 @@ train_grasp:
   lr: 0.001
   warmup_steps: 50
   weight_decay: 0.0001
-  max_epochs: 2
+  max_epochs: 3
   val_check_interval: 0.5         # validate twice an epoch
   batch_size: 4
   seed: 0
