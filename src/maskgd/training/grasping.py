@@ -22,6 +22,7 @@ from maskgd.masks import whiten
 from maskgd.metrics import image_successes
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.overlays import draw_grasps
+from maskgd.training.run import log_epoch_overlay, to_uint8_image
 
 WHITENING = ("labels", "predicted", "none")
 
@@ -158,23 +159,19 @@ class GraspLitModule(L.LightningModule):
         accuracy = float(np.mean(self._successes)) if self._successes else 0.0
         self._successes.clear()
         self.log("val/accuracy", accuracy, prog_bar=True, sync_dist=True)
-        logger = self.logger
-        if (
-            logger is not None
-            and hasattr(logger, "run_id")
-            and not self.trainer.sanity_checking
-            and self.global_rank == 0
-        ):
-            images, predictions, truths = self._overlay
-            tiles = []
-            for image, prediction, truth in zip(images, predictions, truths, strict=False):
-                tile = draw_grasps((image.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8), truth, dim=True)
-                tiles.append(draw_grasps(tile, [prediction] if prediction else [], thickness=2))
-            logger.experiment.log_image(
-                logger.run_id,
-                np.concatenate(tiles, axis=1),
-                artifact_file=f"overlays/epoch_{self.current_epoch:03d}.png",
-            )
+        images, predictions, truths = self._overlay
+        log_epoch_overlay(
+            self,
+            lambda: np.concatenate(
+                [
+                    draw_grasps(
+                        draw_grasps(to_uint8_image(image), truth, dim=True), [prediction] if prediction else [], 2
+                    )
+                    for image, prediction, truth in zip(images, predictions, truths, strict=False)
+                ],
+                axis=1,
+            ),
+        )
 
     def configure_optimizers(self):
         parameters = [p for p in self.parameters() if p.requires_grad]

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import lightning as L
+import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
@@ -89,6 +90,20 @@ class ValidationSummary(Callback):
             if k.startswith(("val/", "train/loss"))
         )
         print(f"epoch {trainer.current_epoch} step {trainer.global_step}: {metrics}", flush=True)
+
+
+def log_epoch_overlay(module: L.LightningModule, render: Callable[[], np.ndarray]) -> None:
+    """Log ``render()`` as this epoch's overlay picture to the module's MLflow run, from rank 0 only
+    and not during the sanity check (``render`` is not called otherwise)."""
+    logger = module.logger
+    if logger is None or not hasattr(logger, "run_id") or module.trainer.sanity_checking or module.global_rank != 0:
+        return
+    logger.experiment.log_image(logger.run_id, render(), artifact_file=f"overlays/epoch_{module.current_epoch:03d}.png")
+
+
+def to_uint8_image(image: torch.Tensor) -> np.ndarray:
+    """A ``(3, H, W)`` 0-1 tensor as an ``(H, W, 3)`` uint8 picture."""
+    return (image.permute(1, 2, 0).float().cpu().numpy() * 255).astype(np.uint8)
 
 
 def interactive() -> bool:

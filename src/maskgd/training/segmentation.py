@@ -13,6 +13,7 @@ from torch.utils.data import DataLoader, Dataset
 from maskgd.data.prepared import read_index, read_view
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
+from maskgd.training.run import log_epoch_overlay, to_uint8_image
 
 
 class MaskDataset(Dataset):
@@ -118,28 +119,17 @@ class SegmenterLitModule(L.LightningModule):
         dice = torch.cat([s[1] for s in self._val_scores]).mean()
         self._val_scores.clear()
         self.log_dict({"val/iou": iou, "val/dice": dice}, prog_bar=True, sync_dist=True)
-        logger = self.logger
-        if (
-            logger is not None
-            and hasattr(logger, "run_id")
-            and not self.trainer.sanity_checking
-            and self.global_rank == 0
-        ):
-            images, masks, predicted = self._overlay_batch
-            grid = np.concatenate(
+        images, masks, predicted = self._overlay_batch
+        log_epoch_overlay(
+            self,
+            lambda: np.concatenate(
                 [
-                    mask_overlay(
-                        (image.permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8),
-                        true[0].cpu().numpy() > 0,
-                        pred[0].cpu().numpy(),
-                    )
+                    mask_overlay(to_uint8_image(image), true[0].cpu().numpy() > 0, pred[0].cpu().numpy())
                     for image, true, pred in zip(images, masks, predicted, strict=True)
                 ],
                 axis=1,
-            )
-            logger.experiment.log_image(
-                logger.run_id, grid, artifact_file=f"overlays/epoch_{self.current_epoch:03d}.png"
-            )
+            ),
+        )
 
     def configure_optimizers(self):
         optimizer = torch.optim.AdamW(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
