@@ -12,8 +12,8 @@ import json
 from pathlib import Path
 
 import lightning as L
-import torch
 
+from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
@@ -67,12 +67,7 @@ def main() -> None:
     )
     best = GraspLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").eval()
     val = datamodule.val_set
-    with torch.no_grad():
-        predictions = [
-            p
-            for i in range(0, len(val), 8)
-            for p in best.predict_top1([val[j][0] for j in range(i, min(i + 8, len(val)))])
-        ]
+    predictions = top1_predictions(best.model, [image.permute(1, 2, 0).numpy() for image in val.images], bins)
     accuracy = top1_accuracy(predictions, val.grasps)
     version = register_pytorch_model(ROOT, result.run_id, best.model, registered)
     metrics = {

@@ -16,7 +16,7 @@ import torch
 from maskgd.grasp import Grasp, angle_difference, as_array, encode_angle
 from maskgd.masks import whiten
 from maskgd.metrics import jaccard_matrix, top1_accuracy
-from maskgd.models.detector import decode_detections
+from maskgd.models.detector import top1
 from maskgd.models.segmenter import Segmenter
 
 JACCARD_THRESHOLDS = (0.20, 0.225, 0.25, 0.275, 0.30, 0.325, 0.35)
@@ -43,9 +43,7 @@ def top1_predictions(
     detector.eval()
     predictions: list[Grasp | None] = []
     for start in range(0, len(images), batch_size):
-        for detection in detector([to_tensor(image) for image in images[start : start + batch_size]]):
-            ranked = decode_detections(detection, bins)
-            predictions.append(ranked[0].grasp if ranked else None)
+        predictions.extend(top1(detector([to_tensor(image) for image in images[start : start + batch_size]]), bins))
     return predictions
 
 

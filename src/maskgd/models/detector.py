@@ -159,6 +159,11 @@ class ScoredGrasp:
     score: float
 
 
+def top1(detections: list[dict[str, torch.Tensor]], bins: int = DEFAULT_ANGLE_BINS) -> list[Grasp | None]:
+    """Each image's top-1 prediction: its best credible grasp, or None when it has none."""
+    return [ranked[0].grasp if ranked else None for ranked in (decode_detections(d, bins) for d in detections)]
+
+
 def decode_detections(detection: dict[str, torch.Tensor], bins: int = DEFAULT_ANGLE_BINS) -> list[ScoredGrasp]:
     """One image's detections as grasps, best first (the first is the top-1 prediction)."""
     order = torch.argsort(detection["scores"], descending=True)

@@ -20,7 +20,7 @@ from maskgd.data.prepared import read_index
 from maskgd.grasp import Grasp, as_array, to_detection_targets
 from maskgd.masks import whiten
 from maskgd.metrics import image_successes
-from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
+from maskgd.models.detector import DetectorConfig, build_detector, top1
 from maskgd.overlays import draw_grasps
 from maskgd.training.run import log_epoch_overlay, to_uint8_image
 
@@ -141,11 +141,7 @@ class GraspLitModule(L.LightningModule):
         return loss
 
     def predict_top1(self, images: list[torch.Tensor]) -> list[Grasp | None]:
-        detections = self.model(images)
-        return [
-            (ranked[0].grasp if ranked else None)
-            for ranked in (decode_detections(d, self.config.angle_bins) for d in detections)
-        ]
+        return top1(self.model(images), self.config.angle_bins)
 
     def validation_step(self, batch, batch_index: int) -> None:
         images, _, indices = batch
