@@ -66,6 +66,8 @@ def main() -> None:
     parts = [p for p in ("image_wise", "object_wise") if (prepared / f"test_{p}" / "index.json").exists()]
     for kind in parts:
         data = load_part(prepared, segmented, f"test_{kind}")
+        if kind == parts[0]:
+            latency_images = data["images"][: stage["latency_images"]]  # timed below, once accuracy is done
         predictions = {
             "maskgd": top1_predictions(maskgd, data["whitened"], bins),
             "maskgd_gt_mask": top1_predictions(maskgd, data["true_whitened"], bins),
@@ -110,8 +112,7 @@ def main() -> None:
             4,
         )
 
-    latency_part = load_part(prepared, segmented, f"test_{parts[0]}")["images"][: stage["latency_images"]]
-    latency = measure_latency(segmenter, maskgd, latency_part)
+    latency = measure_latency(segmenter, maskgd, latency_images)
     metrics["latency_ms"] = {"segment": round(latency.segment_ms, 1), "detect": round(latency.detect_ms, 1)}
     metrics["fps"] = round(latency.fps, 2)
     write_json("metrics/evaluate.json", metrics)
