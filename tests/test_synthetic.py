@@ -5,7 +5,7 @@ import pytest
 
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
-from maskgd.data.synthetic import SHAPES, SyntheticConfig, generate, make_object
+from maskgd.data.synthetic import SHAPES, SyntheticConfig, generate, make_background, make_object, render_scene
 from maskgd.metrics import rectangle_match
 
 from conftest import SMALL_SYNTHETIC
@@ -84,3 +84,16 @@ def test_cli_synthesize_and_inspect(tmp_path, capsys):
 def test_bad_configs_are_refused(bad):
     with pytest.raises(ValueError):
         SyntheticConfig(**bad)
+
+
+def test_every_part_of_an_object_gets_labels():
+    # A handle's grip is as graspable as its round head; drawing labels over the whole object left
+    # it unlabelled, so that a detector's good grasps on it scored as failures.
+    config = SyntheticConfig(images=70)
+    backgrounds = [make_background(config, i) for i in range(config.backgrounds)]
+    handles = [i for i in range(config.images) if make_object(config, i % config.objects).shape == "handle"]
+    assert len(handles) >= 5
+    for index in handles:
+        scene = render_scene(config, index, backgrounds)
+        head_diameter = max(g.w for g in scene.grasps)
+        assert any(g.w < 0.6 * head_diameter for g in scene.grasps), f"scene {index}: no grasp on the grip"

@@ -250,20 +250,29 @@ def _extent_along(boundary: np.ndarray, centre: np.ndarray, theta: float, jaw: f
 
 
 def find_grasps(
-    mask: np.ndarray, normals_deg: np.ndarray, config: SyntheticConfig, rng: np.random.Generator
+    parts: list[np.ndarray], config: SyntheticConfig, rng: np.random.Generator
 ) -> tuple[list[Grasp], list[Grasp]]:
-    """Positive grasps across parts of the object narrower than the gripper, and negatives."""
+    """Positive grasps across parts of the object narrower than the gripper, and negatives.
+
+    Each try picks a part first, then one of its edge normals and a point inside it, so that every
+    part gets its share of the labels: drawn over the whole object, a big round head would take
+    them all and leave a handle that is just as graspable unlabelled.
+    """
+    mask = _fill(parts)
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     boundary = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float64)
-    inside = np.argwhere(mask)[:, ::-1].astype(np.float64)
+    part_points = [np.argwhere(_fill([part]) & mask)[:, ::-1].astype(np.float64) for part in parts]
+    part_normals = [_edge_normals(part, rng) for part in parts]
+    usable = [i for i, points in enumerate(part_points) if len(points)]
     positives: list[Grasp] = []
     negatives: list[Grasp] = []
     for _ in range(60):
         if len(positives) >= config.max_grasps:
             break
-        theta = float(rng.choice(normals_deg)) + rng.normal(0, 2)
+        part = usable[int(rng.integers(len(usable)))]
+        theta = float(rng.choice(part_normals[part])) + rng.normal(0, 2)
         jaw = rng.uniform(*config.jaw_size)
-        start = inside[rng.integers(len(inside))]
+        start = part_points[part][rng.integers(len(part_points[part]))]
         extent = _extent_along(boundary, start, theta, jaw)
         if extent is None:
             continue
@@ -293,19 +302,15 @@ def find_grasps(
     return positives, negatives
 
 
-def _edge_normals(parts: list[np.ndarray], rng: np.random.Generator) -> np.ndarray:
-    """Closing directions normal to the object's edges, in degrees (any direction for round parts)."""
-    normals = []
-    for part in parts:
-        edges = np.roll(part, -1, axis=0) - part
-        if len(part) > 12:
-            # Round: every direction is a normal. Label them 30 degrees apart, so that any grasp across
-            # the part is within 15 degrees of a labelled one (sparse labels would fail good grasps).
-            normals.extend(rng.uniform(0, 30) + np.arange(-90, 90, 30))
-            continue
-        # Edge direction (dx, dy) has the normal (dy, -dx); the angle is counter-clockwise on screen.
-        normals.extend(np.degrees(np.arctan2(edges[:, 0], edges[:, 1])))
-    return np.asarray(normals)
+def _edge_normals(part: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Closing directions normal to a part's edges, in degrees (any direction for a round part)."""
+    if len(part) > 12:
+        # Round: every direction is a normal. Label them 30 degrees apart, so that any grasp across
+        # the part is within 15 degrees of a labelled one (sparse labels would fail good grasps).
+        return rng.uniform(0, 30) + np.arange(-90, 90, 30)
+    # Edge direction (dx, dy) has the normal (dy, -dx); the angle is counter-clockwise on screen.
+    edges = np.roll(part, -1, axis=0) - part
+    return np.degrees(np.arctan2(edges[:, 0], edges[:, 1]))
 
 
 @dataclass(frozen=True)
@@ -328,7 +333,7 @@ def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np
         centre = np.array([WIDTH / 2, HEIGHT / 2]) + rng.uniform([-60, -45], [60, 45])
         parts = _place(obj.parts, rng.uniform(0, 360), centre, rng.uniform(0.9, 1.1))
         mask = _fill(parts)
-        grasps, negatives = find_grasps(mask, _edge_normals(parts, rng), config, rng)
+        grasps, negatives = find_grasps(parts, config, rng)
         if len(grasps) >= 2:
             break
     else:
