@@ -116,6 +116,7 @@ train_grasp:
     rpn_post_nms_top_n_train: 300
     rpn_post_nms_top_n_test: 30
     sampled_rois: 32              # RoIs per image through layer4 in training: its main cost
+    positive_fraction: 0.25       # of them at most this share grasps, the rest background
     nms_thresh: 0.3
     detections_per_img: 10
   whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)

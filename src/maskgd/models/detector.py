@@ -47,7 +47,8 @@ RESNETS = {
 class DetectorConfig:
     """``image_size``: the side the detector's transform resizes inputs to (Chu upscales to 600);
     ``anchor_sizes`` and ``aspect_ratios`` (height / width) in those pixels; ``sampled_rois``:
-    proposals per image the box head trains on (its cost grows with them)."""
+    proposals per image the box head trains on (its cost grows with them), at most
+    ``positive_fraction`` of them grasps."""
 
     depth: int = 101
     pretrained: str = "none"
@@ -59,6 +60,7 @@ class DetectorConfig:
     rpn_post_nms_top_n_train: int = 2000
     rpn_post_nms_top_n_test: int = 300
     sampled_rois: int = 128
+    positive_fraction: float = 0.25
     nms_thresh: float = 0.3
     detections_per_img: int = 20
 
@@ -129,7 +131,7 @@ def build_detector(config: DetectorConfig) -> FasterRCNN:
         fg_iou_thresh=0.5,
         bg_iou_thresh=0.5,
         batch_size_per_image=config.sampled_rois,
-        positive_fraction=0.25,
+        positive_fraction=config.positive_fraction,
         bbox_reg_weights=None,
         score_thresh=0.0,
         nms_thresh=config.nms_thresh,
