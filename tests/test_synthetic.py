@@ -5,7 +5,18 @@ import pytest
 
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
-from maskgd.data.synthetic import SHAPES, SyntheticConfig, generate, make_background, make_object, render_scene
+from maskgd.data.synthetic import (
+    MULTI_OBJECT_REGION,
+    SHAPES,
+    SyntheticConfig,
+    _fill,
+    generate,
+    generate_multi_object,
+    make_background,
+    make_object,
+    read_scene_objects,
+    render_scene,
+)
 from maskgd.metrics import rectangle_match
 
 from conftest import SMALL_SYNTHETIC
@@ -97,3 +108,35 @@ def test_every_part_of_an_object_gets_labels():
         scene = render_scene(config, index, backgrounds)
         head_diameter = max(g.w for g in scene.grasps)
         assert any(g.w < 0.6 * head_diameter for g in scene.grasps), f"scene {index}: no grasp on the grip"
+
+
+def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(tmp_path):
+    config = SyntheticConfig(images=100)
+    summary = generate_multi_object(tmp_path / "multi", config, scenes=6, object_ids=range(80, 100))
+    dataset = read_cornell(tmp_path / "multi")
+    assert len(dataset.entries) == 6 and summary["objects"] >= 12
+    x0, y0, x1, y1 = MULTI_OBJECT_REGION
+    for entry in dataset.entries:
+        sample = dataset.load(entry)
+        instances, objects = read_scene_objects(entry.rgb_path)
+        assert 2 <= len(objects) <= 5 and len({o.object_id for o in objects}) == len(objects)
+        assert all(80 <= o.object_id < 100 for o in objects)
+        np.testing.assert_array_equal(sample.mask, instances > 0)
+        ys, xs = np.nonzero(instances)
+        assert xs.min() >= x0 and xs.max() < x1 and ys.min() >= y0 and ys.max() < y1
+        np.testing.assert_allclose(
+            sorted(g.as_tuple() for g in sample.grasps),
+            sorted(g.as_tuple() for o in objects for g in o.grasps),
+            atol=1e-3,
+        )
+        for placed in objects:
+            own, others = instances == placed.instance, (instances > 0) & (instances != placed.instance)
+            assert placed.grasps
+            for grasp in placed.grasps:
+                assert own[int(grasp.y), int(grasp.x)], "a grasp centre off its object"
+                assert fingers_on_mask(own, [grasp]) == 0.0
+                assert not (_fill([grasp.corners()]) & others).any(), "a grasp reaches a neighbour"
+    again = generate_multi_object(tmp_path / "again", config, scenes=6, object_ids=range(80, 100))
+    assert again == summary and digest(tmp_path / "again") == digest(tmp_path / "multi")
+    with pytest.raises(ValueError, match="objects_per_scene"):
+        generate_multi_object(tmp_path / "too_many", config, scenes=1, object_ids=[1, 2], objects_per_scene=(2, 5))

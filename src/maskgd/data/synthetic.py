@@ -43,13 +43,14 @@ _ROWS, _COLS = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
 _TABLE_DEPTH_M = 0.70 + 0.00006 * (_ROWS - HEIGHT / 2) + 0.00002 * (_COLS - WIDTH / 2)
 
 # Random streams: one per purpose, so that changing one never shifts another.
-_OBJECT, _SCENE, _BACKGROUND, _LIGHTING = 0, 1, 2, 3
+_OBJECT, _SCENE, _BACKGROUND, _LIGHTING, _MULTI_OBJECT = 0, 1, 2, 3, 4
 
 
 @dataclass(frozen=True)
 class SyntheticConfig:
     """What to generate. ``images_per_object`` poses of each object; ``max_opening`` and the jaw
-    sizes are the gripper's, in pixels."""
+    sizes are the gripper's, in pixels; ``max_grasps`` labels per object at most (20, Jacquard's
+    density: with Cornell's 5 to 10, good grasps between two labels along a bar fail the metric)."""
 
     images: int = 500
     seed: int = 0
@@ -59,7 +60,7 @@ class SyntheticConfig:
     max_opening: float = 110.0
     jaw_size: tuple[float, float] = (18.0, 32.0)
     finger_margin: float = 6.0
-    max_grasps: int = 10
+    max_grasps: int = 20
     max_negatives: int = 4
     depth_format: str = "tiff"
     first_image_id: int = 100
@@ -266,7 +267,7 @@ def find_grasps(
     usable = [i for i, points in enumerate(part_points) if len(points)]
     positives: list[Grasp] = []
     negatives: list[Grasp] = []
-    for _ in range(60):
+    for _ in range(6 * config.max_grasps):
         if len(positives) >= config.max_grasps:
             break
         part = usable[int(rng.integers(len(usable)))]
@@ -332,47 +333,181 @@ def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np
     for _attempt in range(20):
         centre = np.array([WIDTH / 2, HEIGHT / 2]) + rng.uniform([-60, -45], [60, 45])
         parts = _place(obj.parts, rng.uniform(0, 360), centre, rng.uniform(0.9, 1.1))
-        mask = _fill(parts)
         grasps, negatives = find_grasps(parts, config, rng)
         if len(grasps) >= 2:
             break
     else:
         raise RuntimeError(f"scene {index}: no pose of object {obj.object_id} ({obj.shape}) gave two grasps")
     background_id = int(rng.integers(config.backgrounds))
-    ys, xs = np.nonzero(mask)
-    window = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
-    surface = _texture(obj.texture, obj.colour, obj.second_colour, rng, window)
-    surface *= (0.9 + 0.2 * _smooth_noise(rng, 3))[window][..., None]
+    rgb, depth, instances = _paint(config, index, [(obj, parts)], backgrounds[background_id], rng)
+    return Scene(
+        image_id=config.first_image_id + index,
+        object_id=obj.object_id,
+        rgb=rgb,
+        depth=depth,
+        mask=instances > 0,
+        background_id=background_id,
+        grasps=grasps,
+        negatives=negatives,
+    )
+
+
+def _paint(
+    config: SyntheticConfig,
+    index: int,
+    placed: list[tuple[ObjectSpec, list[np.ndarray]]],
+    background: tuple[np.ndarray, list[np.ndarray]],
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RGB, depth and instance labels (1, 2, ... in ``placed`` order) of objects on a table; the
+    family-specific lighting draws from its own stream, so the scene's stream stays the same."""
+    instances = np.zeros((HEIGHT, WIDTH), dtype=np.uint8)
+    surfaces = []
+    for number, (obj, parts) in enumerate(placed, 1):
+        mask = _fill(parts) & (instances == 0)
+        instances[mask] = number
+        ys, xs = np.nonzero(mask)
+        window = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+        surface = _texture(obj.texture, obj.colour, obj.second_colour, rng, window)
+        surface *= (0.9 + 0.2 * _smooth_noise(rng, 3))[window][..., None]
+        surfaces.append((window, mask, surface))
 
     lighting = _rng(config, _LIGHTING, BACKGROUND_FAMILIES.index(config.background), index)
-    table, distractors = backgrounds[background_id]
+    table, distractors = background
     scene = table.astype(np.float32)
     if config.background == "clutter":
         shift = lighting.uniform([6, 4], [16, 12])
-        shadow = _fill([part + shift for part in parts])
+        shadow = _fill([part + shift for _, parts in placed for part in parts])
         shadow = cv2.GaussianBlur(shadow.astype(np.float32), (0, 0), 4)
         scene *= 1 - lighting.uniform(0.25, 0.45) * shadow[..., None]
-    scene[window][mask[window]] = surface[mask[window]]
+    for window, mask, surface in surfaces:
+        scene[window][mask[window]] = surface[mask[window]]
     scene = scene * lighting.uniform(0.9, 1.08) + 3 * lighting.standard_normal(scene.shape, dtype=np.float32)
     rgb = cv2.GaussianBlur(scene.clip(0, 255).astype(np.uint8), (3, 3), 0.6)
 
     depth = _TABLE_DEPTH_M.copy()
     for part in distractors:
         depth[_fill([part])] -= 0.01
-    depth[mask] -= obj.height_m
+    for number, (obj, _) in enumerate(placed, 1):
+        depth[instances == number] -= obj.height_m
     depth += 0.0008 * rng.standard_normal(depth.shape, dtype=np.float32)
     depth = (np.round(depth * 1000) / 1000).astype(np.float32)  # a sensor's millimetre steps
+    return rgb, depth, instances
 
-    return Scene(
-        image_id=config.first_image_id + index,
-        object_id=obj.object_id,
-        rgb=rgb,
-        depth=depth,
-        mask=mask,
-        background_id=background_id,
-        grasps=grasps,
-        negatives=negatives,
-    )
+
+# Where multi-object scenes put their objects: inside the default 320-pixel centre crop, with a margin.
+MULTI_OBJECT_REGION = (170, 90, 470, 390)  # x0, y0, x1, y1
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """An object of a multi-object scene: its id, its label in the instance image, its grasps."""
+
+    object_id: int
+    instance: int
+    grasps: list[Grasp]
+
+
+@dataclass(frozen=True)
+class MultiObjectScene:
+    image_id: int
+    rgb: np.ndarray
+    depth: np.ndarray
+    instances: np.ndarray
+    background_id: int
+    objects: list[PlacedObject]
+
+
+def render_multi_object_scene(
+    config: SyntheticConfig,
+    index: int,
+    object_ids: Sequence[int],
+    backgrounds: list[tuple[np.ndarray, list[np.ndarray]]],
+) -> MultiObjectScene:
+    """Scene ``index`` with the objects ``object_ids`` side by side (touching allowed, overlapping
+    not) in :data:`MULTI_OBJECT_REGION`. An object's grasps are its own grasps that keep clear of
+    the other objects (a finger landing on a neighbour is no grasp); an object with no room left, or
+    no such grasp, is left out."""
+    rng = _rng(config, _MULTI_OBJECT, index)
+    x0, y0, x1, y1 = MULTI_OBJECT_REGION
+    region = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    region[y0:y1, x0:x1] = True
+    occupied = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    placed = []
+    for object_id in object_ids:
+        obj = make_object(config, object_id)
+        for _attempt in range(40):
+            parts = _place(obj.parts, rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(0.9, 1.1))
+            mask = _fill(parts)
+            if not (mask & ~region).any() and not (mask & occupied).any():
+                occupied |= mask
+                placed.append((obj, parts, mask))
+                break
+    kept = []
+    for obj, parts, mask in placed:
+        others = occupied & ~mask
+        grasps = [g for g in find_grasps(parts, config, rng)[0] if not (_fill([g.corners()]) & others).any()]
+        if grasps:
+            kept.append((obj, parts, grasps))
+    background_id = int(rng.integers(config.backgrounds))
+    rgb, depth, instances = _paint(config, index, [(o, p) for o, p, _ in kept], backgrounds[background_id], rng)
+    objects = [PlacedObject(o.object_id, number, g) for number, (o, _, g) in enumerate(kept, 1)]
+    return MultiObjectScene(config.first_image_id + index, rgb, depth, instances, background_id, objects)
+
+
+def generate_multi_object(
+    out_dir: Path,
+    config: SyntheticConfig,
+    scenes: int,
+    object_ids: Sequence[int],
+    objects_per_scene: tuple[int, int] = (2, 5),
+) -> dict:
+    """Write ``scenes`` multi-object scenes of objects drawn from ``object_ids`` in the Cornell
+    layout (``cpos`` holds every object's grasps, ``mask`` their union), plus per scene
+    ``pcdXXXXinstances.png`` (object ``k`` has grey value ``k``) and ``pcdXXXXobjects.json`` (each
+    object's id, instance and grasps): a test set for choosing the target among several objects."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise FileExistsError(f"{out_dir}: not empty; generate into a new folder")
+    low, high = objects_per_scene
+    if not 1 <= low <= high or high > len(object_ids):
+        raise ValueError(f"objects_per_scene {objects_per_scene}: needs 1 <= low <= high <= {len(object_ids)} objects")
+    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
+    for background_id, (table, _) in enumerate(backgrounds):
+        write_rgb(out_dir / _background_name(background_id), table)
+    mapping, targets = [], 0
+    for index in range(scenes):
+        pick = _rng(config, _MULTI_OBJECT, index, 1)
+        chosen = pick.choice(np.asarray(object_ids), int(pick.integers(low, high + 1)), replace=False)
+        scene = render_multi_object_scene(config, index, [int(i) for i in chosen], backgrounds)
+        folder, stem = out_dir / image_folder(scene.image_id), f"pcd{scene.image_id:04d}"
+        write_rgb(folder / f"{stem}r.png", scene.rgb)
+        write_depth(folder / f"{stem}d.tiff", scene.depth)
+        write_mask(folder / f"{stem}mask.png", scene.instances > 0)
+        cv2.imwrite(str(folder / f"{stem}instances.png"), scene.instances)
+        write_rectangles(folder / f"{stem}cpos.txt", [g for o in scene.objects for g in o.grasps])
+        write_rectangles(folder / f"{stem}cneg.txt", [])
+        (folder / f"{stem}objects.json").write_text(
+            json.dumps([{**asdict(o), "grasps": [list(g.as_tuple()) for g in o.grasps]} for o in scene.objects])
+        )
+        mapping.append(f"{stem}r.png {_background_name(scene.background_id)}\n")
+        targets += len(scene.objects)
+    (out_dir / "backgroundMapping.txt").write_text("".join(mapping))
+    return {"scenes": scenes, "objects": targets}
+
+
+def read_scene_objects(rgb_path: Path) -> tuple[np.ndarray, list[PlacedObject]]:
+    """The instance image and objects of a multi-object scene, from beside its ``pcdXXXXr.png``."""
+    rgb_path = Path(rgb_path)
+    stem = rgb_path.name.removesuffix("r.png")
+    instances = cv2.imread(str(rgb_path.with_name(f"{stem}instances.png")), cv2.IMREAD_UNCHANGED)
+    if instances is None:
+        raise FileNotFoundError(f"{rgb_path.with_name(stem + 'instances.png')}: no instance image for this scene")
+    rows = json.loads(rgb_path.with_name(f"{stem}objects.json").read_text())
+    objects = [
+        PlacedObject(row["object_id"], row["instance"], [Grasp(*grasp) for grasp in row["grasps"]]) for row in rows
+    ]
+    return instances, objects
 
 
 def _write_scene(out_dir: Path, config: SyntheticConfig, scene: Scene) -> None:
