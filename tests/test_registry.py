@@ -1,3 +1,4 @@
+import subprocess
 import threading
 
 import pytest
@@ -5,7 +6,7 @@ import pytest
 from maskgd.cli import main as cli
 from maskgd.evaluation import render_report
 from maskgd.registry import CHALLENGER, CHAMPION, RegistryError, describe, promote, record_and_promote
-from maskgd.tracking import use_store
+from maskgd.tracking import git_commit, use_store
 
 
 @pytest.fixture
@@ -49,14 +50,20 @@ def test_missing_versions_are_refused(registry, mlflow_root, capsys):
 
 
 def test_concurrent_promotions_leave_one_champion(registry):
-    threads = [
-        threading.Thread(target=record_and_promote, args=(registry, "m", str(v), 0.5 + v / 10, "s"))
-        for v in (1, 2, 3, 4)
-    ]
+    failures = []
+
+    def promote_version(version: int) -> None:
+        try:
+            record_and_promote(registry, "m", str(version), 0.5 + version / 10, "s")
+        except Exception as error:  # collected: a thread's exception would not fail the test
+            failures.append(error)
+
+    threads = [threading.Thread(target=promote_version, args=(v,)) for v in (1, 2, 3, 4)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
+    assert not failures
     holders = [v for v, a in aliases(registry).items() if CHAMPION in a]
     assert len(holders) == 1 and len([v for v, a in aliases(registry).items() if CHALLENGER in a]) == 1
     rows = describe(registry)
@@ -78,3 +85,21 @@ def test_report_renders_like_the_paper_tables():
     assert "| ours: whole-image detector | 89.0 | 70.0 | 19.0 |" in report
     assert "| paper: Seg + Grasp | 97.1 | 96.8 | 0.3 |" in report
     assert "Table II" in report and "96.4" in report
+
+
+def test_runs_are_dirty_only_when_code_or_settings_changed(tmp_path):
+    def git(*args):
+        subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *args], cwd=tmp_path, check=True)
+
+    (tmp_path / "metrics").mkdir()
+    (tmp_path / "metrics/train.json").write_text("{}")
+    (tmp_path / "params.yaml").write_text("lr: 1\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("commit", "-qm", "first")
+    clean = git_commit(tmp_path)
+    assert len(clean) == 40
+    (tmp_path / "metrics/train.json").write_text('{"accuracy": 1}')  # a stage's own output
+    assert git_commit(tmp_path) == clean
+    (tmp_path / "params.yaml").write_text("lr: 2\n")
+    assert git_commit(tmp_path) == clean + "-dirty"

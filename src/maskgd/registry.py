@@ -9,6 +9,8 @@ exactly one version; the later write wins.
 
 from __future__ import annotations
 
+import random
+import time
 from dataclasses import dataclass
 
 from mlflow import MlflowClient
@@ -39,6 +41,20 @@ def _version(client: MlflowClient, name: str, version: str):
         raise RegistryError(f"model {name!r} has no version {version}") from error
 
 
+def _set_alias(client: MlflowClient, name: str, alias: str, version: str, attempts: int = 8) -> None:
+    """Point ``alias`` at ``version``. MLflow's SQL store moves an alias by a read then a write, so
+    two processes moving it at once can collide on its unique key; the loser waits and writes again."""
+    for attempt in range(attempts):
+        try:
+            client.set_registered_model_alias(name, alias, str(version))
+            return
+        except MlflowException as error:
+            collided = "UNIQUE constraint" in str(error) or "IntegrityError" in str(error)
+            if not collided or attempt == attempts - 1:
+                raise
+            time.sleep(0.05 * (attempt + 1) * (1 + random.random()))
+
+
 def champion(client: MlflowClient, name: str):
     """The champion version of ``name``, or None."""
     try:
@@ -56,7 +72,7 @@ def record_and_promote(
     _version(client, name, version)
     for key, value in {SCORE_TAG: f"{score:.6f}", SPLIT_TAG: split, **(extra_tags or {})}.items():
         client.set_model_version_tag(name, str(version), key, value)
-    client.set_registered_model_alias(name, CHALLENGER, str(version))
+    _set_alias(client, name, CHALLENGER, version)
     current = champion(client, name)
     current_score = None
     if current is not None and current.tags.get(SPLIT_TAG) == split and SCORE_TAG in current.tags:
@@ -65,14 +81,14 @@ def record_and_promote(
         current is None or current_score is None or score >= current_score or str(current.version) == str(version)
     )
     if promoted:
-        client.set_registered_model_alias(name, CHAMPION, str(version))
+        _set_alias(client, name, CHAMPION, version)
     return Decision(name, str(version), score, str(current.version) if current else None, current_score, promoted)
 
 
 def promote(client: MlflowClient, name: str, version: str) -> None:
     """Move ``champion`` to ``version`` by hand; a version that does not exist is refused."""
     _version(client, name, version)
-    client.set_registered_model_alias(name, CHAMPION, str(version))
+    _set_alias(client, name, CHAMPION, version)
 
 
 def describe(client: MlflowClient) -> list[dict]:

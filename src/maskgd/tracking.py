@@ -50,15 +50,23 @@ def experiment_id(root: Path, name: str) -> str:
     return client.create_experiment(name, artifact_location=artifact_location(root, name))
 
 
+# Tracked files that the stages themselves rewrite: a change there is a result, not different code.
+STAGE_WRITTEN = ("metrics", "plots", "reports", "dvc.lock")
+
+
 def git_commit(root: Path) -> str:
-    """The commit the code ran at, with ``-dirty`` when tracked files differ from it."""
+    """The commit the code ran at, with ``-dirty`` when tracked files (other than the stages' own
+    outputs) differ from it."""
 
     def git(*args: str) -> str:
         result = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
         return result.stdout.strip() if result.returncode == 0 else ""
 
     commit = git("rev-parse", "HEAD") or "unknown"
-    return commit + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+    changed = git(
+        "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude){p}" for p in STAGE_WRITTEN)
+    )
+    return commit + ("-dirty" if changed else "")
 
 
 def data_hashes(root: Path, paths: list[str]) -> dict[str, str]:
