@@ -23,6 +23,12 @@ test: setup
 	ruff check src pipelines tests benchmarks
 	pytest
 
-benchmarks: setup
+# Figures for docs/benchmarks.md. Inference benchmarks use the models of this checkout (after `make repro`);
+# bench_repro.py times the whole default pipeline in a fresh clone of the current commit.
+benchmarks: repro
 	python benchmarks/bench_synthetic.py
 	python benchmarks/bench_metric.py
+	python benchmarks/bench_augment.py
+	python benchmarks/bench_inference.py
+	python benchmarks/bench_predict.py --serve
+	python benchmarks/bench_repro.py

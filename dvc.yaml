@@ -147,9 +147,13 @@ stages:
       - src/maskgd/evaluation.py
       - src/maskgd/metrics.py
       - src/maskgd/registry.py
+      - src/maskgd/pipeline.py
+      - src/maskgd/serving.py
+      - src/maskgd/served_model.py
       - models/segmenter
       - models/grasp
       - models/grasp_whole_image
+      - data/splits/${dataset}
       - data/prepared/${dataset}
       - data/segmented/${dataset}
     params:

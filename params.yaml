@@ -60,6 +60,7 @@ split:
   val_fraction: 0.15
   seed: 0
   background_shift: true  # synthetic data: the test scenes again on the other background family
+  multi_object_scenes: 40  # synthetic data: scenes of 2-5 test objects, each one a target in turn (0: none)
 
 augment:
   size: 160             # side of the square view the dataset's crop is resized to
@@ -115,8 +116,8 @@ train_grasp:
     rpn_batch_size_per_image: 128
     rpn_post_nms_top_n_train: 300
     rpn_post_nms_top_n_test: 30
-    sampled_rois: 32              # RoIs per image through layer4 in training: its main cost
-    positive_fraction: 0.25       # of them at most this share grasps, the rest background
+    sampled_rois: 16              # RoIs per image through layer4 in training: its main cost
+    positive_fraction: 0.5        # of them at most this share grasps, the rest background
     nms_thresh: 0.3
     detections_per_img: 10
   whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)

@@ -17,6 +17,7 @@ from maskgd.evaluation import measure_latency
 from maskgd.models.detector import DetectorConfig, build_detector
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
 from common import REPO, context
@@ -27,8 +28,8 @@ PART = REPO / "data/prepared/synthetic/test_image_wise"
 def main() -> None:
     records = read_index(PART)[:30]
     images = [read_rgb(PART / "images" / f"{r.key}.png") for r in records]
-    segmenter = SegmenterLitModule.load_from_checkpoint(REPO / "models/segmenter/best.ckpt", map_location="cpu").model
-    detector = GraspLitModule.load_from_checkpoint(REPO / "models/grasp/best.ckpt", map_location="cpu").model
+    segmenter = load_trained(SegmenterLitModule, REPO / "models/segmenter").model
+    detector = load_trained(GraspLitModule, REPO / "models/grasp").model
     default = measure_latency(segmenter, detector, images)
     paper_segmenter = Segmenter(SegmenterConfig(encoder="vgg16", width=1.0, decoder_channels=(32, 64, 128, 256)))
     paper_detector = build_detector(DetectorConfig(depth=101, image_size=600, anchor_sizes=(128, 256, 512)))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from maskgd.augment import AugmentConfig, ViewConfig
 from maskgd.data import read_dataset
-from maskgd.data.prepared import MaskChoice, prepare_part
+from maskgd.data.prepared import MaskChoice, prepare_part, write_view_config
 from maskgd.splits import Split
 
 from common import dataset_params, load_params, write_json
@@ -48,6 +48,7 @@ def main() -> None:
             seed=stage["seed"],
             workers=stage["workers"],
         )
+    write_view_config(out_dir, view)
     shift_dir = Path("data/splits") / name / "background_shift"
     if shift_dir.exists():
         shifted = read_dataset(shift_dir, entry["format"])

@@ -19,15 +19,27 @@ from maskgd.evaluation import (
     measure_latency,
     ranked_examples,
     render_report,
+    target_successes,
     threshold_sweeps,
     top1_predictions,
 )
 from maskgd.masks import mask_iou, whiten
 from maskgd.metrics import top1_accuracy
 from maskgd.overlays import draw_grasps, mask_overlay
+from maskgd.pipeline import Pipeline, WholeView
 from maskgd.registry import record_and_promote
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, experiment_id, provenance_tags, use_store
+from maskgd.serving import log_pipeline_model
+from maskgd.tracking import (
+    GRASP,
+    GRASP_WHOLE_IMAGE,
+    PIPELINE,
+    SEGMENTER,
+    experiment_id,
+    provenance_tags,
+    use_store,
+)
 from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
 from common import ROOT, dataset_params, load_params, write_json
@@ -56,9 +68,9 @@ def main() -> None:
     stage, split_params = params["evaluate"], params["split"]
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
     bins = params["train_grasp"]["model"]["angle_bins"]
-    segmenter = SegmenterLitModule.load_from_checkpoint("models/segmenter/best.ckpt", map_location="cpu").model.eval()
-    maskgd = GraspLitModule.load_from_checkpoint("models/grasp/best.ckpt", map_location="cpu").model.eval()
-    whole = GraspLitModule.load_from_checkpoint("models/grasp_whole_image/best.ckpt", map_location="cpu").model.eval()
+    segmenter = load_trained(SegmenterLitModule, Path("models/segmenter")).model
+    maskgd = load_trained(GraspLitModule, Path("models/grasp")).model
+    whole = load_trained(GraspLitModule, Path("models/grasp_whole_image")).model
 
     metrics: dict = {}
     pooled = {"maskgd": [], "whole_image": [], "truths": []}
@@ -111,6 +123,18 @@ def main() -> None:
             float(np.mean([mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)])),
             4,
         )
+
+    # The deployable pipeline (what is registered as `maskgd` below) on multi-object frames, each
+    # object the target in turn; the whole-image detector cannot be told which object is meant.
+    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"))
+    multi_dir = Path("data/splits") / name / "multi_object"
+    if multi_dir.exists():
+        baseline = Pipeline(WholeView(), whole, deployable.view, bins)
+        results = {
+            key: target_successes(p, multi_dir) for key, p in (("maskgd", deployable), ("whole_image", baseline))
+        }
+        metrics["multi_object"] = {key: round(float(np.mean(v)), 4) for key, v in results.items()}
+        metrics["multi_object"]["targets"] = len(results["maskgd"])
 
     latency = measure_latency(segmenter, maskgd, latency_images)
     metrics["latency_ms"] = {"segment": round(latency.segment_ms, 1), "detect": round(latency.detect_ms, 1)}
@@ -167,6 +191,14 @@ def main() -> None:
                 if model != SEGMENTER
             }
             decisions.append(vars(record_and_promote(client, model, version, score, f"{split_id}:{primary}", extra)))
+        # The deployable model: segmenter and Mask-GD detector in one pyfunc, scored as Mask-GD.
+        bundle = log_pipeline_model(deployable, PIPELINE)
+        extra = {f"accuracy_{kind}": str(metrics[kind]["maskgd"]) for kind in parts}
+        score = metrics[primary]["maskgd"]
+        decision = record_and_promote(
+            client, PIPELINE, bundle.registered_model_version, score, f"{split_id}:{primary}", extra
+        )
+        decisions.append(vars(decision))
     write_json(REPORTS / "promotion.json", {"decisions": decisions})
     print(report)
     print(json.dumps(decisions, indent=2))

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 from maskgd.segment import segment_part
+from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
 from common import dataset_params, load_params, write_json
@@ -15,7 +16,7 @@ from common import dataset_params, load_params, write_json
 def main() -> None:
     params = load_params()
     name, _ = dataset_params(params)
-    model = SegmenterLitModule.load_from_checkpoint("models/segmenter/best.ckpt", map_location="cpu").model
+    model = load_trained(SegmenterLitModule, Path("models/segmenter")).model
     prepared, out_dir = Path("data/prepared") / name, Path("data/segmented") / name
     shutil.rmtree(out_dir, ignore_errors=True)
     report = {

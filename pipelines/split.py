@@ -1,4 +1,5 @@
-"""Stage split: seeded train / val / test lists, and the background-shift test set for synthetic data."""
+"""Stage split: seeded train / val / test lists; for synthetic data also the background-shift test set
+and multi-object scenes of the test objects (frames for the whole pipeline, target by target)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import shutil
 from pathlib import Path
 
 from maskgd.data import read_dataset
-from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate
+from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate, generate_multi_object
 from maskgd.splits import make_split
 
 from common import dataset_params, load_params
@@ -44,6 +45,19 @@ def main() -> None:
         shifted = SyntheticConfig(**{**entry["synthetic"], "background": other})
         generate(out_dir / "background_shift", shifted, indices=[int(i) - config.first_image_id for i in test_ids])
         counts["background_shift"] = len(test_ids)
+    if stage["multi_object_scenes"] and entry["source"] == "synthetic":
+        config = SyntheticConfig(**entry["synthetic"])
+        test_ids = {i for ids in split.test.values() for i in ids}
+        test_objects = sorted({int(e.object_id) for e in entries if e.sample_id in test_ids})
+        multi = SyntheticConfig(**entry["synthetic"] | {"first_image_id": config.first_image_id + config.images})
+        if len(test_objects) >= 2:  # 2-5 objects a scene, as many as there are test objects
+            counts["multi_object"] = generate_multi_object(
+                out_dir / "multi_object",
+                multi,
+                stage["multi_object_scenes"],
+                test_objects,
+                (2, min(5, len(test_objects))),
+            )
     print(json.dumps({"protocol": split.protocol, "seed": split.seed} | counts, indent=2))
 
 

@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
 
+from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
-from maskgd.training.run import TrainerConfig, fit
+from maskgd.training.run import TrainerConfig, fit, load_trained
 
 from common import ROOT, dataset_params, load_params, write_json
 
@@ -48,6 +50,7 @@ def main() -> None:
     )
     module = GraspLitModule(
         model=stage["model"],
+        view=asdict(read_view_config(prepared)),
         lr=stage["lr"],
         weight_decay=stage["weight_decay"],
         optimizer=stage["optimizer"],
@@ -65,7 +68,9 @@ def main() -> None:
         make_logger=lambda run_id: make_logger(ROOT, registered, f"{name}-{variant}", tags, run_id),
         val_check_interval=stage["val_check_interval"],
     )
-    best = GraspLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").eval()
+    if not result.is_global_zero:  # DDP: the other ranks only train
+        return
+    best = load_trained(GraspLitModule, result.best_checkpoint)
     val = datamodule.val_set
     predictions = top1_predictions(best.model, [image.permute(1, 2, 0).numpy() for image in val.images], bins)
     accuracy = top1_accuracy(predictions, val.grasps)

@@ -9,7 +9,7 @@ import lightning as L
 import torch
 
 from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model
-from maskgd.training.run import TrainerConfig, fit
+from maskgd.training.run import TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
 
 from common import ROOT, dataset_params, load_params, write_json
@@ -35,7 +35,9 @@ def main() -> None:
         monitor="val/iou",
         make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
     )
-    best = SegmenterLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").model.eval()
+    if not result.is_global_zero:  # DDP: the other ranks only train
+        return
+    best = load_trained(SegmenterLitModule, result.best_checkpoint).model
     val = MaskDataset(prepared / "val")
     with torch.no_grad():
         iou, dice = iou_and_dice(torch.cat([best(val[i][0][None]) > 0 for i in range(len(val))]), val.masks)

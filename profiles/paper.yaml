@@ -21,6 +21,7 @@ train_grasp.model.rpn_batch_size_per_image: 256
 train_grasp.model.rpn_post_nms_top_n_train: 2000
 train_grasp.model.rpn_post_nms_top_n_test: 300
 train_grasp.model.sampled_rois: 128
+train_grasp.model.positive_fraction: 0.25
 train_grasp.optimizer: sgd
 train_grasp.lr: 0.0001
 train_grasp.max_epochs: 5

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from maskgd.data.synthetic import SyntheticConfig, generate
 
@@ -72,3 +76,78 @@ def mlflow_root(tmp_path, monkeypatch) -> Path:
     """A project root with its own, empty MLflow store."""
     monkeypatch.setenv("MLFLOW_DISABLE_TELEMETRY", "true")
     return tmp_path
+
+
+# A copy of the project as users run it, for tests of the DVC pipeline and its stage scripts.
+
+
+def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    env = os.environ | {
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+        "DVC_NO_ANALYTICS": "1",
+        "MLFLOW_DISABLE_TELEMETRY": "true",
+    }
+    result = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
+    assert result.returncode == 0, f"{' '.join(args)} failed:\n{result.stdout}\n{result.stderr}"
+    return result
+
+
+@pytest.fixture
+def project(tmp_path) -> Path:
+    """A git + DVC copy of the repository's tracked files, with tiny parameters."""
+    copy = tmp_path / "project"
+    tracked = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    for name in tracked:
+        if (REPO / name).is_file() and not name.startswith("data/raw/"):
+            (copy / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO / name, copy / name)
+    (copy / "dvc.lock").unlink(missing_ok=True)
+    params = yaml.safe_load((copy / "params.yaml").read_text())
+    params["datasets"]["synthetic"]["synthetic"].update(images=10, images_per_object=2, backgrounds=2, workers=1)
+    params["mask_label"]["workers"] = params["augment"]["workers"] = 1
+    params["augment"]["copies"] = 2
+    params["split"]["multi_object_scenes"] = 2
+    (copy / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    run(["git", "init", "-q"], copy)
+    run(["git", "add", "-A"], copy)
+    run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "copy"], copy)
+    return copy
+
+
+def dvc(project: Path, *args: str) -> str:
+    return run([sys.executable, "-m", "dvc", *args], project).stdout
+
+
+def set_param(project: Path, dotted: str, value) -> None:
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    *parents, key = dotted.split(".")
+    node = params
+    for parent in parents:
+        node = node[parent]
+    node[key] = value
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+
+TINY_TRAINING = {
+    "augment.size": 64,
+    "train_segmenter.model.width": 0.125,
+    "train_segmenter.model.decoder_channels": [8, 8, 16, 16],
+    "train_segmenter.model.input_size": 48,
+    "train_segmenter.max_epochs": 1,
+    "train_segmenter.batch_size": 4,
+    "train_grasp.model.image_size": 64,
+    "train_grasp.model.anchor_sizes": [8, 16, 32],
+    "train_grasp.model.rpn_post_nms_top_n_train": 100,
+    "train_grasp.model.sampled_rois": 16,
+    "train_grasp.max_epochs": 1,
+    "train_grasp.val_check_interval": 1.0,
+    "train_grasp.batch_size": 2,
+    "evaluate.latency_images": 3,
+    "evaluate.overlays": 1,
+}

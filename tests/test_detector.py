@@ -1,3 +1,4 @@
+import lightning as L
 import mlflow
 import pytest
 import torch
@@ -113,3 +114,19 @@ def test_non_finite_loss_stops_training(prepared_root):
 def test_targets_of_grasp_lists():
     labels, boxes = to_detection_targets(as_array([Grasp(10, 10, 45, 20, 6)]))
     assert labels.tolist() == [15] and boxes.tolist() == [[0.0, 7.0, 20.0, 13.0]]
+
+
+def test_same_seed_same_training(prepared_root, tmp_path):
+    # On the same machine and thread count CPU training is deterministic: seeded runs agree to
+    # float precision (across machines, expect agreement within a point or two of accuracy).
+    def train(folder: str) -> tuple[dict, float]:
+        L.seed_everything(3, workers=True)
+        module = GraspLitModule(model=TINY, lr=1e-3)
+        datamodule = GraspDataModule(prepared_root, None, "labels", "labels", bins=19, batch_size=3)
+        fit(module, datamodule, tmp_path / folder, {"run": folder}, TrainerConfig(), 2, "val/accuracy")
+        return module.model.state_dict(), float(module.trainer.callback_metrics["val/accuracy"])
+
+    (first, first_accuracy), (second, second_accuracy) = train("a"), train("b")
+    assert first_accuracy == second_accuracy
+    for name, tensor in first.items():
+        torch.testing.assert_close(tensor, second[name], rtol=1e-5, atol=1e-6, msg=name)

@@ -3,70 +3,16 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 import yaml
 
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
+from maskgd.data.synthetic import SyntheticConfig, generate
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, use_store
 
-from conftest import REPO
-
-
-def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    env = os.environ | {
-        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
-        "DVC_NO_ANALYTICS": "1",
-        "MLFLOW_DISABLE_TELEMETRY": "true",
-    }
-    result = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
-    assert result.returncode == 0, f"{' '.join(args)} failed:\n{result.stdout}\n{result.stderr}"
-    return result
-
-
-@pytest.fixture
-def project(tmp_path) -> Path:
-    """A git + DVC copy of the repository's tracked files, with tiny parameters."""
-    copy = tmp_path / "project"
-    tracked = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.split()
-    for name in tracked:
-        if (REPO / name).is_file() and not name.startswith("data/raw/"):
-            (copy / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(REPO / name, copy / name)
-    (copy / "dvc.lock").unlink(missing_ok=True)
-    params = yaml.safe_load((copy / "params.yaml").read_text())
-    params["datasets"]["synthetic"]["synthetic"].update(images=10, images_per_object=2, backgrounds=2, workers=1)
-    params["mask_label"]["workers"] = params["augment"]["workers"] = 1
-    params["augment"]["copies"] = 2
-    (copy / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    run(["git", "init", "-q"], copy)
-    run(["git", "add", "-A"], copy)
-    run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "copy"], copy)
-    return copy
-
-
-def dvc(project: Path, *args: str) -> str:
-    return run([sys.executable, "-m", "dvc", *args], project).stdout
-
-
-def set_param(project: Path, dotted: str, value) -> None:
-    params = yaml.safe_load((project / "params.yaml").read_text())
-    *parents, key = dotted.split(".")
-    node = params
-    for parent in parents:
-        node = node[parent]
-    node[key] = value
-    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+from conftest import JACQUARD_SAMPLES, TINY_TRAINING, dvc, run, set_param
 
 
 def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
@@ -79,6 +25,7 @@ def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
     assert split["protocol"] == "joint" and split["test"]["object_wise"] and split["train"]
     shifted = sorted(p.name for p in (project / "data/splits/synthetic/background_shift").rglob("pcd*r.png"))
     assert shifted == sorted(f"pcd{int(i):04d}r.png" for ids in split["test"].values() for i in ids)
+    assert len(list((project / "data/splits/synthetic/multi_object").rglob("pcd*objects.json"))) == 2
     train = json.loads((project / "data/prepared/synthetic/train/index.json").read_text())
     assert len(train) == 2 * len(split["train"])
 
@@ -92,34 +39,19 @@ def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
     )
 
 
-TINY_TRAINING = {
-    "augment.size": 64,
-    "train_segmenter.model.width": 0.125,
-    "train_segmenter.model.decoder_channels": [8, 8, 16, 16],
-    "train_segmenter.model.input_size": 48,
-    "train_segmenter.max_epochs": 1,
-    "train_segmenter.batch_size": 4,
-    "train_grasp.model.image_size": 64,
-    "train_grasp.model.anchor_sizes": [8, 16, 32],
-    "train_grasp.model.rpn_post_nms_top_n_train": 100,
-    "train_grasp.model.sampled_rois": 16,
-    "train_grasp.max_epochs": 1,
-    "train_grasp.val_check_interval": 1.0,
-    "train_grasp.batch_size": 2,
-    "evaluate.latency_images": 3,
-    "evaluate.overlays": 1,
-}
-
-
-def test_repro_trains_evaluates_tracks_and_promotes(project):
+def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     for key, value in TINY_TRAINING.items():
         set_param(project, key, value)
+    run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qam", "tiny training"], project)
     dvc(project, "repro", "evaluate")
     metrics = json.loads((project / "metrics/evaluate.json").read_text())
     for kind in ("image_wise", "object_wise"):
         assert set(metrics[kind]) == {"maskgd", "maskgd_gt_mask", "whole_image", "images"}
         assert all(0 <= metrics[kind][key] <= 1 for key in ("maskgd", "maskgd_gt_mask", "whole_image"))
     assert set(metrics["background_shift"]) == {"maskgd", "whole_image", "images"}
+    assert (
+        set(metrics["multi_object"]) == {"maskgd", "whole_image", "targets"} and metrics["multi_object"]["targets"] >= 4
+    )
     assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
     assert "Table III" in (project / "reports/evaluation.md").read_text()
     assert list((project / "reports/overlays").glob("*.png"))
@@ -127,11 +59,33 @@ def test_repro_trains_evaluates_tracks_and_promotes(project):
     dvc(project, "plots", "show", "--out", "plots_html")
 
     client = use_store(project)  # the stages found the store through the repository root
-    for name in (SEGMENTER, GRASP, GRASP_WHOLE_IMAGE):
+    for name in (SEGMENTER, GRASP, GRASP_WHOLE_IMAGE, PIPELINE):
         assert client.get_model_version_by_alias(name, "champion").version == 1
-    run = client.get_run(json.loads((project / "metrics/train_grasp_maskgd.json").read_text())["mlflow_run_id"])
-    assert run.data.tags["data.data/prepared/synthetic"] and run.data.tags["git_commit"]
-    assert "val/accuracy" in run.data.metrics
+    training = client.get_run(json.loads((project / "metrics/train_grasp_maskgd.json").read_text())["mlflow_run_id"])
+    assert "val/accuracy" in training.data.metrics
+    # A registered model traces back to its code, settings and exact data version.
+    assert client.get_model_version(GRASP, "1").run_id == training.info.run_id
+    head = run(["git", "rev-parse", "HEAD"], project).stdout.strip()
+    assert training.data.tags["git_commit"] == head
+    lock = yaml.safe_load((project / "dvc.lock").read_text())
+    prepared_hash = next(o["md5"] for o in lock["stages"]["augment"]["outs"] if o["path"] == "data/prepared/synthetic")
+    assert training.data.tags["data.data/prepared/synthetic"] == prepared_hash
+    assert float(training.data.params["lr"]) == TINY_TRAINING.get("train_grasp.lr", 0.001)
+
+    # The promoted pipeline on images it never saw: a fresh synthetic seed, and real Jacquard frames.
+    generate(tmp_path / "fresh", SyntheticConfig(images=2, seed=123, backgrounds=1))
+    images = sorted((tmp_path / "fresh").rglob("pcd*r.png"))
+    if JACQUARD_SAMPLES.exists():
+        images += sorted(JACQUARD_SAMPLES.rglob("*_RGB.png"))[:2]
+    maskgd = [str(Path(sys.executable).parent / "maskgd"), "predict", *map(str, images), "--root", str(project)]
+    run([*maskgd, "--out", str(tmp_path / "grasps.json"), "--overlay", str(tmp_path / "overlays")], project)
+    answers = json.loads((tmp_path / "grasps.json").read_text())["images"]
+    assert [a["image"] for a in answers] == [str(p) for p in images] and not any("error" in a for a in answers)
+    assert len(list((tmp_path / "overlays").glob("*_grasps.png"))) == len(images)
+    # The checkpoint folder gives the same pipeline as the registered bundle.
+    run([*maskgd, "--model", str(project / "models"), "--out", str(tmp_path / "from_checkpoints.json")], project)
+    again = json.loads((tmp_path / "from_checkpoints.json").read_text())["images"]
+    assert [a["objects"] for a in again] == [a["objects"] for a in answers]
 
 
 def test_an_experiment_runs_and_is_compared(project):

@@ -76,26 +76,37 @@ def crop_box(shape: tuple[int, int], crop: int | None) -> tuple[int, int, int]:
     return (width - side) // 2, (height - side) // 2, side
 
 
+def view_image(
+    rgb: np.ndarray, depth: np.ndarray | None, config: ViewConfig
+) -> tuple[np.ndarray, np.ndarray | None, tuple[int, int, int]]:
+    """The view of a frame the models see (RGB or RGD), its depth, and the crop ``(left, top, side)``
+    it was cut from; the same for training views and for a user's camera images."""
+    left, top, side = crop_box(rgb.shape[:2], config.crop)
+    window = (slice(top, top + side), slice(left, left + side))
+    size = (config.size, config.size)
+    image = cv2.resize(rgb[window], size, interpolation=cv2.INTER_AREA)
+    view_depth = None if depth is None else cv2.resize(depth[window], size, interpolation=cv2.INTER_NEAREST)
+    if config.input == "rgd":
+        if view_depth is None:
+            raise ValueError("RGD input needs a depth image")
+        image = to_rgd(image, view_depth, config.depth_range_m)
+    return image, view_depth, (left, top, side)
+
+
 def make_view(
     rgb: np.ndarray, depth: np.ndarray | None, mask: np.ndarray, grasps: list[Grasp], config: ViewConfig
 ) -> View:
     """Centre-crop and resize a sample; grasps follow, and those whose centre leaves the crop go."""
-    left, top, side = crop_box(rgb.shape[:2], config.crop)
+    image, view_depth, (left, top, side) = view_image(rgb, depth, config)
     scale = config.size / side
     window = (slice(top, top + side), slice(left, left + side))
     size = (config.size, config.size)
-    image = cv2.resize(rgb[window], size, interpolation=cv2.INTER_AREA)
     view_mask = cv2.resize(mask[window].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-    view_depth = None if depth is None else cv2.resize(depth[window], size, interpolation=cv2.INTER_NEAREST)
     array = as_array(grasps)
     array = np.column_stack(
         [(array[:, 0] - left) * scale, (array[:, 1] - top) * scale, array[:, 2], array[:, 3:] * scale]
     )
     inside = (array[:, 0] >= 0) & (array[:, 0] < config.size) & (array[:, 1] >= 0) & (array[:, 1] < config.size)
-    if config.input == "rgd":
-        if view_depth is None:
-            raise ValueError("RGD input needs a depth image")
-        image = to_rgd(image, view_depth, config.depth_range_m)
     return View(image=image, depth=view_depth, mask=view_mask, grasps=from_array(array[inside]))
 
 

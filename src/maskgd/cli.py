@@ -66,6 +66,45 @@ def _promote(args: argparse.Namespace) -> int:
     return 0
 
 
+def _predict(args: argparse.Namespace) -> int:
+    from maskgd.data.images import read_depth, read_rgb, write_rgb
+    from maskgd.overlays import draw_prediction
+    from maskgd.pipeline import PipelineError, load_pipeline, parse_target
+
+    if args.depth and len(args.depth) != len(args.images):
+        print(f"maskgd predict: {len(args.images)} images but {len(args.depth)} depth maps", file=sys.stderr)
+        return 2
+    target = parse_target(args.target)
+    try:
+        pipeline = load_pipeline(args.model, args.root)
+    except (PipelineError, ValueError) as error:
+        print(f"maskgd predict: {error}", file=sys.stderr)
+        return 1
+    results, failed = [], 0
+    for number, image_path in enumerate(args.images):
+        # One bad image is reported in its own entry; the others still get their grasps.
+        try:
+            rgb = read_rgb(image_path)
+            depth = read_depth(args.depth[number]) if args.depth else None
+            prediction = pipeline.predict(rgb, depth, target, args.top_k)
+        except (DatasetError, PipelineError) as error:
+            message = str(error) if str(image_path) in str(error) else f"{image_path}: {error}"
+            print(f"maskgd predict: {message}", file=sys.stderr)
+            results.append({"image": str(image_path), "error": message})
+            failed += 1
+            continue
+        results.append({"image": str(image_path)} | prediction.to_dict())
+        if args.overlay:
+            write_rgb(args.overlay / f"{image_path.stem}_grasps.png", draw_prediction(rgb, prediction))
+    report = json.dumps({"model": str(args.model), "target": args.target, "images": results}, indent=2)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(report + "\n")
+    else:
+        print(report)
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maskgd", description="Mask-GD: segmentation-based robotic grasp detection")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -100,6 +139,25 @@ def build_parser() -> argparse.ArgumentParser:
     promote.add_argument("version")
     promote.add_argument("--root", type=Path, default=Path.cwd(), help="the project (holding mlruns/)")
     promote.set_defaults(run=_promote)
+
+    predict = commands.add_parser("predict", help="objects and grasps in your own images (JSON, and overlay pictures)")
+    predict.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
+    predict.add_argument(
+        "--depth", nargs="+", type=Path, metavar="D", help="depth maps in metres (TIFF), one per image"
+    )
+    predict.add_argument(
+        "--model",
+        default="models:/maskgd@champion",
+        help="a registry URI, a saved pipeline folder, or a folder with segmenter/ and grasp/ checkpoints",
+    )
+    predict.add_argument("--root", type=Path, default=Path.cwd(), help="the project (holding mlruns/)")
+    predict.add_argument(
+        "--target", default="all", help="all, largest, an object's index (largest first), or a pixel x,y on it"
+    )
+    predict.add_argument("--top-k", type=int, default=5, help="grasps per object")
+    predict.add_argument("--out", type=Path, help="write the JSON here (default: standard output)")
+    predict.add_argument("--overlay", type=Path, metavar="DIR", help="write <image>_grasps.png pictures here")
+    predict.set_defaults(run=_predict)
     return parser
 
 

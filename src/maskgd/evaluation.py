@@ -9,15 +9,24 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 import torch
 
+from maskgd.data.cornell import read_cornell
+from maskgd.data.images import read_rgb
+from maskgd.data.synthetic import read_scene_objects
 from maskgd.grasp import Grasp, angle_difference, as_array, encode_angle
 from maskgd.masks import whiten
-from maskgd.metrics import jaccard_matrix, top1_accuracy
+from maskgd.metrics import jaccard_matrix, rectangle_match, top1_accuracy
 from maskgd.models.detector import top1
 from maskgd.models.segmenter import Segmenter
+
+if TYPE_CHECKING:
+    from maskgd.pipeline import Pipeline
 
 JACCARD_THRESHOLDS = (0.20, 0.225, 0.25, 0.275, 0.30, 0.325, 0.35)
 ANGLE_THRESHOLDS = (10, 15, 20, 25, 30)
@@ -92,6 +101,27 @@ def ranked_examples(
         scores.append(float(overlap[close].max()) if close.any() else 0.0)
     order = list(np.argsort(scores))
     return order[::-1][:count], order[:count]
+
+
+def target_pixel(mask: np.ndarray) -> tuple[float, float]:
+    """The pixel deepest inside ``mask``: where a person would click to name that object."""
+    distance = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    y, x = np.unravel_index(int(np.argmax(distance)), distance.shape)
+    return float(x), float(y)
+
+
+def target_successes(pipeline: Pipeline, scenes_dir: Path) -> list[bool]:
+    """Multi-object scenes (:func:`maskgd.data.synthetic.generate_multi_object`), each object the
+    target in turn, named by a pixel on it: whether the pipeline's top-1 grasp for it matches one of
+    that object's own grasps (a good grasp on a neighbour is a failure)."""
+    successes = []
+    for entry in read_cornell(scenes_dir).entries:
+        rgb = read_rgb(entry.rgb_path)
+        instances, objects = read_scene_objects(entry.rgb_path)
+        for placed in objects:
+            best = pipeline.predict(rgb, target=target_pixel(instances == placed.instance), top_k=1).best
+            successes.append(best is not None and rectangle_match(best.grasp, placed.grasps))
+    return successes
 
 
 @dataclass(frozen=True)
@@ -189,6 +219,23 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
             if "segmentation_iou_background_shift" in metrics
             else "."
         ),
+        "",
+    ]
+    if "multi_object" in metrics:
+        multi = metrics["multi_object"]
+        lines += [
+            "## Choosing the target among several objects",
+            "",
+            f"Multi-object scenes of the test objects, each object named in turn by a pixel on it "
+            f"({multi['targets']} targets): top-1 accuracy against that object's own grasps.",
+            "",
+            "| method | per-target accuracy |",
+            "|---|---|",
+            f"| ours: Mask-GD (the object's mask component, whitened alone) | {_pct(multi['maskgd'])} |",
+            f"| ours: whole-image detector (cannot be told the target) | {_pct(multi['whole_image'])} |",
+            "",
+        ]
+    lines += [
         f"Latency per image at batch 1 (CPU): segmentation {metrics.get('latency_ms', {}).get('segment', 0):.1f} ms, "
         f"detection {metrics.get('latency_ms', {}).get('detect', 0):.1f} ms.",
         "",

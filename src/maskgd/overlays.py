@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 
 from maskgd.grasp import Grasp
+
+if TYPE_CHECKING:
+    from maskgd.pipeline import Prediction
 
 JAW_COLOUR = (0, 200, 0)  # RGB: the gripper plates (the sides p1-p2 and p3-p0)
 OPENING_COLOUR = (230, 30, 30)  # the opening edges (p0-p1 and p2-p3)
@@ -41,3 +46,13 @@ def draw_grasps(rgb: np.ndarray, grasps: list[Grasp], thickness: int = 1, dim: b
         cv2.line(image, p1, p2, jaw, thickness + 1, cv2.LINE_AA)
         cv2.line(image, p3, p0, jaw, thickness + 1, cv2.LINE_AA)
     return image
+
+
+def draw_prediction(rgb: np.ndarray, prediction: Prediction) -> np.ndarray:
+    """A pipeline's answer: every object's outline (targets in magenta, others in yellow), the
+    targets' grasps, and the best one drawn thicker."""
+    image, best = np.ascontiguousarray(rgb.copy()), prediction.best
+    for found in prediction.objects:
+        _outline(image, found.mask, PREDICTED_COLOUR if found.target else TRUE_COLOUR)
+        image = draw_grasps(image, [g.grasp for g in found.grasps if g is not best], dim=True)
+    return draw_grasps(image, [best.grasp], thickness=2) if best else image

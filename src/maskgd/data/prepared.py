@@ -2,7 +2,8 @@
 
 A part is a folder with ``images/<key>.png`` (RGB or RGD), ``masks/<key>.png``, ``depth/<key>.tiff``
 where there is depth, and ``index.json``: one record per view with its key, source sample, object
-and grasps.
+and grasps. Beside the parts, ``view.json`` says how the views were cut from the frames, so that the
+trained models carry that geometry to a user's images.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, from_array
 
 INDEX = "index.json"
+VIEW = "view.json"
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,19 @@ def write_view(
 def write_index(part_dir: Path, records: list[PreparedRecord]) -> None:
     part_dir.mkdir(parents=True, exist_ok=True)
     (part_dir / INDEX).write_text(json.dumps([asdict(r) for r in records], indent=1) + "\n")
+
+
+def write_view_config(prepared_dir: Path, config: ViewConfig) -> None:
+    Path(prepared_dir).mkdir(parents=True, exist_ok=True)
+    (Path(prepared_dir) / VIEW).write_text(json.dumps(asdict(config), indent=1) + "\n")
+
+
+def read_view_config(prepared_dir: Path) -> ViewConfig:
+    path = Path(prepared_dir) / VIEW
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no view geometry here; run the augment stage first")
+    fields = json.loads(path.read_text())
+    return ViewConfig(**fields | {"depth_range_m": tuple(fields["depth_range_m"])})
 
 
 def read_index(part_dir: Path) -> list[PreparedRecord]:

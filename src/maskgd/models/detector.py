@@ -117,11 +117,15 @@ class _Layer4Head(nn.Module):
         return torch.flatten(F.adaptive_avg_pool2d(self.layer4(rois), 1), 1)
 
 
-def build_detector(config: DetectorConfig) -> FasterRCNN:
+def build_detector(config: DetectorConfig, initial_weights: bool = True) -> FasterRCNN:
+    """The detector, with the pretrained weights ``config.pretrained`` names loaded when
+    ``initial_weights`` (False when a checkpoint's trained weights are loaded next: they need the
+    same network, not the download)."""
     builder, imagenet = RESNETS[config.depth]
-    state = load_weights(config.pretrained, imagenet)
+    state = load_weights(config.pretrained, imagenet) if initial_weights else None
     # Pretrained statistics are kept as they are (frozen batch norm), as torchvision's detectors do.
-    net = builder(weights=None, norm_layer=FrozenBatchNorm2d if state is not None else nn.BatchNorm2d)
+    frozen = config.pretrained not in (None, "", "none")
+    net = builder(weights=None, norm_layer=FrozenBatchNorm2d if frozen else nn.BatchNorm2d)
     if state is not None:
         apply_weights(net, state, config.pretrained)
     backbone, box_head = _Backbone(net), _Layer4Head(net)

@@ -107,11 +107,12 @@ class UNetPlusPlusDecoder(nn.Module):
 class Segmenter(nn.Module):
     """Binary object segmentation: 0-1 RGB in, one logit per pixel out (any input size)."""
 
-    def __init__(self, config: SegmenterConfig = SegmenterConfig()) -> None:
+    def __init__(self, config: SegmenterConfig = SegmenterConfig(), initial_weights: bool = True) -> None:
         super().__init__()
         self.config = config
         self.encoder = VGGEncoder(config.encoder, config.width)
-        state = load_weights(config.pretrained, ENCODERS[config.encoder][1])
+        # initial_weights=False: a checkpoint's trained weights come next, the pretrained ones are not needed.
+        state = load_weights(config.pretrained, ENCODERS[config.encoder][1]) if initial_weights else None
         if state is not None:
             features = {k.removeprefix("features."): v for k, v in state.items() if k.startswith("features.")}
             apply_weights(self.encoder.features, features, config.pretrained)

@@ -103,22 +103,26 @@ class GraspDataModule(L.LightningDataModule):
 
 class GraspLitModule(L.LightningModule):
     """Loss: torchvision's RPN and box losses (the paper's L_gpn + L_gcr), weighted; validation:
-    top-1 rectangle-metric accuracy."""
+    top-1 rectangle-metric accuracy. ``view``: the fields of the :class:`~maskgd.augment.ViewConfig`
+    the training views were made with, kept in the checkpoint for :class:`maskgd.Pipeline`;
+    ``initial_weights=False`` skips the pretrained weights when a checkpoint's follow."""
 
     def __init__(
         self,
         model: dict,
+        view: dict | None = None,
         lr: float = 3e-4,
         weight_decay: float = 1e-4,
         optimizer: str = "adamw",
         warmup_steps: int = 50,
         loss_weights: dict[str, float] | None = None,
         overlay_samples: int = 8,
+        initial_weights: bool = True,
     ) -> None:
         super().__init__()
-        self.save_hyperparameters()
+        self.save_hyperparameters(ignore=["initial_weights"])
         self.config = DetectorConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in model.items()})
-        self.model = build_detector(self.config)
+        self.model = build_detector(self.config, initial_weights)
         self.loss_weights = {
             "loss_objectness": 1.0,
             "loss_rpn_box_reg": 1.0,

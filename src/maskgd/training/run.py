@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
+from lightning.pytorch.utilities import rank_zero_only
 
 log = logging.getLogger(__name__)
 FINGERPRINT = "fingerprint.json"
@@ -43,19 +44,24 @@ class TrainerConfig:
 
 @dataclass(frozen=True)
 class FitResult:
+    """``is_global_zero``: this process is rank 0 (under DDP every rank returns from :func:`fit`;
+    only rank 0 should register models and write outputs)."""
+
     best_checkpoint: Path
     run_id: str | None
     resumed: bool
     seconds: float
     epochs: int
+    is_global_zero: bool = True
 
 
 def fingerprint(settings: dict) -> str:
     return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _resume_state(checkpoint_dir: Path, print_: str) -> tuple[Path | None, str | None]:
-    """The checkpoint and MLflow run to resume, when the folder holds a matching, readable one."""
+def _resume_state(checkpoint_dir: Path, print_: str, clear_stale: bool = True) -> tuple[Path | None, str | None]:
+    """The checkpoint and MLflow run to resume, when the folder holds a matching, readable one;
+    otherwise the folder's checkpoints are removed (when ``clear_stale``)."""
     state_path = checkpoint_dir / FINGERPRINT
     last = checkpoint_dir / "last.ckpt"
     if state_path.exists() and last.exists():
@@ -64,6 +70,8 @@ def _resume_state(checkpoint_dir: Path, print_: str) -> tuple[Path | None, str |
             try:
                 torch.load(last, map_location="cpu", weights_only=False)
             except Exception as error:  # a half-written file from a killed run
+                if not clear_stale:
+                    return None, None
                 last.replace(last.with_suffix(".ckpt.corrupt"))
                 log.warning(
                     "%s: unreadable checkpoint set aside as %s (%s); starting afresh",
@@ -73,8 +81,9 @@ def _resume_state(checkpoint_dir: Path, print_: str) -> tuple[Path | None, str |
                 )
             else:
                 return last, state.get("run_id")
-    for stale in checkpoint_dir.glob("*.ckpt"):
-        stale.unlink()
+    if clear_stale:
+        for stale in checkpoint_dir.glob("*.ckpt"):
+            stale.unlink()
     return None, None
 
 
@@ -82,7 +91,7 @@ class ValidationSummary(Callback):
     """One line per validation when there is no progress bar, so CI logs say how training goes."""
 
     def on_validation_end(self, trainer: L.Trainer, module: L.LightningModule) -> None:
-        if trainer.sanity_checking:
+        if trainer.sanity_checking or not trainer.is_global_zero:
             return
         metrics = " ".join(
             f"{k}={float(v):.4f}"
@@ -104,6 +113,24 @@ def log_epoch_overlay(module: L.LightningModule, render: Callable[[], np.ndarray
 def to_uint8_image(image: torch.Tensor) -> np.ndarray:
     """A ``(3, H, W)`` 0-1 tensor as an ``(H, W, 3)`` uint8 picture."""
     return (image.permute(1, 2, 0).float().cpu().numpy() * 255).astype(np.uint8)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing or cannot be read; the message names the file."""
+
+
+def load_trained(module_class: type[L.LightningModule], path: Path) -> L.LightningModule:
+    """A trained module from its checkpoint (or a folder holding ``best.ckpt``), on the CPU and in
+    eval mode, without fetching the pretrained weights it started from."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "best.ckpt"
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no checkpoint here")
+    try:
+        return module_class.load_from_checkpoint(path, map_location="cpu", initial_weights=False).eval()
+    except Exception as error:  # truncated, another module's, not a checkpoint at all
+        raise CheckpointError(f"{path}: not a readable {module_class.__name__} checkpoint ({error})") from error
 
 
 def interactive() -> bool:
@@ -130,12 +157,16 @@ def fit(
     """
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
     print_ = fingerprint(settings)
-    resume_from, run_id = _resume_state(checkpoint_dir, print_)
+    # Under DDP the launcher starts this script again for the other ranks (after rank 0 got here):
+    # they read the same resume state, and only rank 0 creates the MLflow run and writes the folder.
+    rank_zero = rank_zero_only.rank == 0
+    resume_from, run_id = _resume_state(checkpoint_dir, print_, clear_stale=rank_zero)
     logger = make_logger(run_id) if make_logger is not None else None
     run_id = logger.run_id if logger is not None else None
-    (checkpoint_dir / FINGERPRINT).write_text(
-        json.dumps({"fingerprint": print_, "run_id": run_id, "settings": settings}, indent=2, default=str) + "\n"
-    )
+    if rank_zero:
+        (checkpoint_dir / FINGERPRINT).write_text(
+            json.dumps({"fingerprint": print_, "run_id": run_id, "settings": settings}, indent=2, default=str) + "\n"
+        )
     checkpoint = ModelCheckpoint(dirpath=checkpoint_dir, filename="best", monitor=monitor, mode=mode, save_last=True)
     trainer = L.Trainer(
         max_epochs=max_epochs,
@@ -155,4 +186,5 @@ def fit(
         resumed=resume_from is not None,
         seconds=time.perf_counter() - start,
         epochs=trainer.current_epoch,
+        is_global_zero=trainer.is_global_zero,
     )

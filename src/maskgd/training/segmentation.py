@@ -71,7 +71,9 @@ def iou_and_dice(predicted: torch.Tensor, targets: torch.Tensor) -> tuple[torch.
 
 
 class SegmenterLitModule(L.LightningModule):
-    """BCE + Dice on every head; IoU and Dice of the thresholded mask on validation."""
+    """BCE + Dice on every head; IoU and Dice of the thresholded mask on validation.
+    ``initial_weights=False`` skips the pretrained weights (``load_from_checkpoint(...,
+    initial_weights=False)`` on a machine without them)."""
 
     def __init__(
         self,
@@ -80,10 +82,11 @@ class SegmenterLitModule(L.LightningModule):
         weight_decay: float = 1e-4,
         dice_weight: float = 1.0,
         overlay_samples: int = 8,
+        initial_weights: bool = True,
     ) -> None:
         super().__init__()
-        self.save_hyperparameters()
-        self.model = Segmenter(SegmenterConfig(**model))
+        self.save_hyperparameters(ignore=["initial_weights"])
+        self.model = Segmenter(SegmenterConfig(**model), initial_weights)
         self._val_scores: list[tuple[torch.Tensor, torch.Tensor]] = []
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:

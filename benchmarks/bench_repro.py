@@ -1,0 +1,85 @@
+"""The README's main job, timed: `dvc repro` of the default pipeline in a fresh clone of this commit.
+
+Clones the repository (committed files only) into a temporary folder, runs `dvc repro` there with
+this interpreter's environment, and reports each stage's wall time (from the moment DVC starts it to
+the next), the total, the accuracies the run reached, and the time of a second `dvc repro` (which
+must find nothing to do). Set-up (the virtual environment) is not counted: it is already there.
+
+    python benchmarks/bench_repro.py [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from common import REPO, context
+
+STAGE = re.compile(r"Running stage '([^']+)'")
+
+
+def timed_repro(clone: Path) -> tuple[dict[str, float], float, str]:
+    env = os.environ | {
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+        "DVC_NO_ANALYTICS": "1",
+        "MLFLOW_DISABLE_TELEMETRY": "true",
+        "CI": "1",
+    }
+    start = time.perf_counter()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "dvc", "repro"], cwd=clone, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    stages, current, began, log = {}, None, start, []
+    for line in process.stdout:
+        log.append(line)
+        found = STAGE.search(line)
+        if found:
+            now = time.perf_counter()
+            if current:
+                stages[current] = round(now - began, 1)
+            current, began = found.group(1), now
+    if process.wait() != 0:
+        raise SystemExit("dvc repro failed:\n" + "".join(log[-40:]))
+    total = time.perf_counter() - start
+    if current:
+        stages[current] = round(time.perf_counter() - began, 1)
+    return stages, round(total, 1), "".join(log)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as scratch:
+        clone = args.keep or Path(scratch) / "maskgd"
+        subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+        stages, total, _ = timed_repro(clone)
+        again_stages, again_total, again_log = timed_repro(clone)
+        evaluation = json.loads((clone / "metrics/evaluate.json").read_text())
+        trainings = {
+            name: json.loads((clone / f"metrics/{name}.json").read_text())["train_seconds"]
+            for name in ("train_segmenter", "train_grasp_maskgd", "train_grasp_whole_image")
+        }
+    results = {
+        "total_seconds": total,
+        "stage_seconds": stages,
+        "fit_seconds": trainings,
+        "second_repro_seconds": again_total,
+        "second_repro_ran_stages": sorted(again_stages),
+        "accuracy": {kind: evaluation[kind] for kind in ("image_wise", "object_wise") if kind in evaluation},
+        "multi_object": evaluation.get("multi_object"),
+        "segmentation_iou": evaluation.get("segmentation_iou"),
+    }
+    print(json.dumps({"benchmark": "default dvc repro in a fresh clone", **context(), "results": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

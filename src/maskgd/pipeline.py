@@ -1,0 +1,308 @@
+"""The trained two-stage pipeline on a user's own images: :class:`Pipeline`.
+
+A frame goes through the view the models trained on (the same fixed centre crop and resize; it is
+never placed by labels), the segmenter finds the objects, and each object -- a connected component
+of the mask -- is whitened on its own and handed to the detector, so that the robot can ask for a
+grasp on one object among several. Grasps come back in the input frame's pixels. Objects outside
+the view's crop are not seen: the camera should frame the work area as the training images did.
+
+A pipeline is loaded from the MLflow registry (``models:/maskgd@champion``, the bundle the evaluate
+stage registers), from a saved bundle folder, or from the training stages' checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from maskgd.augment import ViewConfig, view_image
+from maskgd.evaluation import to_tensor
+from maskgd.masks import whiten
+from maskgd.models.detector import ScoredGrasp, decode_detections
+from maskgd.models.segmenter import Segmenter
+
+BUNDLE = "pipeline.json"
+# "all", "largest", an object's index, or a pixel (x, y) of the input image on the object.
+Target = str | int | tuple[float, float]
+
+
+class PipelineError(ValueError):
+    """Input the pipeline cannot use, or a model it cannot find; the message says which."""
+
+
+@dataclass(frozen=True)
+class DetectedObject:
+    """One object the segmenter found: ``area`` in input pixels, ``bbox`` ``(x0, y0, x1, y1)`` with
+    ``x1, y1`` exclusive, ``mask`` over the input frame, and its grasps (best first; none unless the
+    object is a target)."""
+
+    index: int
+    area: int
+    bbox: tuple[int, int, int, int]
+    mask: np.ndarray
+    grasps: tuple[ScoredGrasp, ...]
+    target: bool
+
+    def to_dict(self) -> dict:
+        return {
+            "index": self.index,
+            "area": self.area,
+            "bbox": list(self.bbox),
+            "target": self.target,
+            "grasps": [grasp_dict(g) for g in self.grasps],
+        }
+
+
+def grasp_dict(scored: ScoredGrasp) -> dict:
+    x, y, theta, w, h = (round(float(v), 2) for v in scored.grasp.as_tuple())
+    return {"x": x, "y": y, "theta": theta, "w": w, "h": h, "score": round(scored.score, 4)}
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Everything found in one image; objects are ordered by area, largest first."""
+
+    width: int
+    height: int
+    objects: tuple[DetectedObject, ...]
+    note: str = ""
+
+    @property
+    def best(self) -> ScoredGrasp | None:
+        """The top-1 grasp over the target objects, or None."""
+        grasps = [g for o in self.objects if o.target for g in o.grasps]
+        return max(grasps, key=lambda g: g.score) if grasps else None
+
+    def to_dict(self) -> dict:
+        best = self.best
+        return {
+            "width": self.width,
+            "height": self.height,
+            "objects": [o.to_dict() for o in self.objects],
+            "best": grasp_dict(best) if best else None,
+        } | ({"note": self.note} if self.note else {})
+
+
+def parse_target(text: str | int | Sequence[float]) -> Target:
+    """A target from the command line or a request: ``all``, ``largest``, ``INDEX`` or ``x,y``."""
+    if isinstance(text, int) or (isinstance(text, Sequence) and not isinstance(text, str)):
+        return text if isinstance(text, int) else (float(text[0]), float(text[1]))
+    text = text.strip()
+    if text in ("all", "largest"):
+        return text
+    if text.isdigit():
+        return int(text)
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise PipelineError(f"target {text!r}: expected all, largest, an object index, or a pixel x,y") from None
+    return x, y
+
+
+class WholeView(nn.Module):
+    """A segmenter that finds one object, the whole view, and so whitens nothing: with the
+    whole-image detector it makes the baseline a :class:`Pipeline` too."""
+
+    def predict_masks(self, images: torch.Tensor) -> torch.Tensor:
+        return torch.ones((images.shape[0], *images.shape[-2:]), dtype=torch.bool)
+
+
+class Pipeline:
+    """Segmenter + detector + the view geometry they were trained on.
+
+    ``min_object_area``: mask components smaller than this (in view pixels) are noise, not objects.
+    """
+
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        detector: nn.Module,
+        view: ViewConfig,
+        angle_bins: int,
+        min_object_area: int = 30,
+    ) -> None:
+        self.segmenter, self.detector = segmenter.eval(), detector.eval()
+        self.view, self.angle_bins, self.min_object_area = view, angle_bins, min_object_area
+
+    # Loading and saving.
+
+    @classmethod
+    def from_checkpoints(cls, segmenter: Path, detector: Path, **options) -> Pipeline:
+        """From the training stages' checkpoints (``best.ckpt`` files or the folders holding them)."""
+        from maskgd.training.grasping import GraspLitModule
+        from maskgd.training.run import load_trained
+        from maskgd.training.segmentation import SegmenterLitModule
+
+        grasping = load_trained(GraspLitModule, detector)
+        if grasping.hparams.get("view") is None:
+            raise PipelineError(f"{detector}: the checkpoint does not say which view it was trained on")
+        view = grasping.hparams["view"]
+        view = ViewConfig(**view | {"depth_range_m": tuple(view["depth_range_m"])})
+        segmenting = load_trained(SegmenterLitModule, segmenter)
+        return cls(segmenting.model, grasping.model, view, grasping.config.angle_bins, **options)
+
+    @classmethod
+    def from_registry(cls, uri: str = "models:/maskgd@champion", root: Path | None = None) -> Pipeline:
+        """From the MLflow registry of the project at ``root`` (default: the current folder)."""
+        import mlflow
+        from mlflow.exceptions import MlflowException
+
+        from maskgd.tracking import use_store
+
+        root = Path.cwd() if root is None else Path(root)
+        use_store(root)
+        try:
+            model = mlflow.pyfunc.load_model(uri)
+        except (MlflowException, OSError) as error:
+            raise PipelineError(f"{uri}: not found in the registry at {root / 'mlruns'} ({error})") from error
+        return model.unwrap_python_model().pipeline
+
+    def save(self, out_dir: Path) -> Path:
+        """Write the pipeline as a bundle folder (what the registered ``maskgd`` model carries)."""
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        # Whole modules (pickled, as the registered stage models are): the bundle needs no configs to rebuild them.
+        torch.save(self.segmenter, out_dir / "segmenter.pt")
+        torch.save(self.detector, out_dir / "detector.pt")
+        settings = {"view": asdict(self.view), "angle_bins": self.angle_bins, "min_object_area": self.min_object_area}
+        (out_dir / BUNDLE).write_text(json.dumps(settings, indent=1) + "\n")
+        return out_dir
+
+    @classmethod
+    def load(cls, bundle_dir: Path) -> Pipeline:
+        bundle_dir = Path(bundle_dir)
+        try:
+            settings = json.loads((bundle_dir / BUNDLE).read_text())
+            segmenter = torch.load(bundle_dir / "segmenter.pt", map_location="cpu", weights_only=False)
+            detector = torch.load(bundle_dir / "detector.pt", map_location="cpu", weights_only=False)
+        except (OSError, ValueError, RuntimeError, EOFError) as error:
+            raise PipelineError(f"{bundle_dir}: not a readable pipeline bundle ({error})") from error
+        view = settings["view"] | {"depth_range_m": tuple(settings["view"]["depth_range_m"])}
+        return cls(segmenter, detector, ViewConfig(**view), settings["angle_bins"], settings["min_object_area"])
+
+    # Prediction.
+
+    @torch.no_grad()
+    def predict(
+        self, rgb: np.ndarray, depth: np.ndarray | None = None, target: Target = "all", top_k: int = 5
+    ) -> Prediction:
+        """Objects and grasps in an ``(H, W, 3)`` uint8 RGB image of any size (``depth`` in metres,
+        the same size, needed for RGD models)."""
+        rgb = _check_image(rgb, depth, self.view)
+        height, width = rgb.shape[:2]
+        image, _, (left, top, side) = view_image(rgb, depth, self.view)
+        mask = self.segmenter.predict_masks(to_tensor(image)[None])[0].numpy()
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        components = sorted(
+            (i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= self.min_object_area),
+            key=lambda i: -stats[i, cv2.CC_STAT_AREA],
+        )
+        scale = side / self.view.size
+        frame_masks = [_to_frame(labels == i, (height, width), (left, top, side)) for i in components]
+        chosen, note = _choose(target, frame_masks)
+        whitened = [to_tensor(whiten(image, labels == components[i])) for i in chosen]
+        detections = self.detector(whitened) if whitened else []
+        grasps = {
+            i: tuple(
+                ScoredGrasp(
+                    replace(
+                        g.grasp,
+                        x=left + g.grasp.x * scale,
+                        y=top + g.grasp.y * scale,
+                        w=g.grasp.w * scale,
+                        h=g.grasp.h * scale,
+                    ),
+                    g.score,
+                )
+                for g in decode_detections(detection, self.angle_bins)[:top_k]
+            )
+            for i, detection in zip(chosen, detections, strict=True)
+        }
+        objects = []
+        for index, frame_mask in enumerate(frame_masks):
+            ys, xs = np.nonzero(frame_mask)
+            bbox = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1) if len(xs) else (0, 0, 0, 0)
+            objects.append(
+                DetectedObject(index, int(len(xs)), bbox, frame_mask, grasps.get(index, ()), index in grasps)
+            )
+        if not objects:
+            note = "no object found"
+        return Prediction(width, height, tuple(objects), note)
+
+
+def _check_image(rgb, depth, view: ViewConfig) -> np.ndarray:
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] not in (3, 4):
+        shape = getattr(rgb, "shape", None)
+        raise PipelineError(f"expected an (H, W, 3) RGB image, got {type(rgb).__name__} of shape {shape}")
+    if rgb.shape[0] == 0 or rgb.shape[1] == 0:
+        raise PipelineError("the image is empty (0 pixels)")
+    if rgb.dtype != np.uint8:
+        raise PipelineError(f"expected 8-bit pixels, got {rgb.dtype}")
+    if depth is not None and depth.shape[:2] != rgb.shape[:2]:
+        raise PipelineError(
+            f"the depth map is {depth.shape[1]}x{depth.shape[0]}, the image {rgb.shape[1]}x{rgb.shape[0]}"
+        )
+    if view.input == "rgd" and depth is None:
+        raise PipelineError("this model reads RGD: give the depth map too")
+    return np.ascontiguousarray(rgb[..., :3])
+
+
+def _to_frame(view_mask: np.ndarray, shape: tuple[int, int], crop: tuple[int, int, int]) -> np.ndarray:
+    """A view-sized mask placed back over the input frame."""
+    left, top, side = crop
+    frame = np.zeros(shape, dtype=bool)
+    resized = cv2.resize(view_mask.astype(np.uint8), (side, side), interpolation=cv2.INTER_NEAREST)
+    frame[top : top + side, left : left + side] = resized.astype(bool)
+    return frame
+
+
+def _choose(target: Target, masks: list[np.ndarray], pick_radius: float = 15.0) -> tuple[list[int], str]:
+    """The indices of the target objects, and a note when the target matched none."""
+    if not masks:
+        return [], ""
+    if target == "all":
+        return list(range(len(masks))), ""
+    if target == "largest":
+        return [0], ""
+    if isinstance(target, int):
+        if not 0 <= target < len(masks):
+            return [], f"no object {target}: found {len(masks)}"
+        return [target], ""
+    x, y = target
+    height, width = masks[0].shape
+    if 0 <= int(y) < height and 0 <= int(x) < width:
+        for index, mask in enumerate(masks):
+            if mask[int(y), int(x)]:
+                return [index], ""
+    # Off every mask: the nearest object, if a click this close was meant for it.
+    distances = []
+    for mask in masks:
+        ys, xs = np.nonzero(mask)
+        distances.append(float(np.min(np.hypot(xs - x, ys - y))))
+    nearest = int(np.argmin(distances))
+    if distances[nearest] <= pick_radius:
+        return [nearest], ""
+    return [], f"no object at ({x:g}, {y:g})"
+
+
+def load_pipeline(model: str | Path, root: Path | None = None) -> Pipeline:
+    """A pipeline from a registry URI (``models:/maskgd@champion``), a bundle folder, or a folder of
+    the training stages' checkpoints (the project's ``models/``: ``segmenter/`` and ``grasp/``)."""
+    if str(model).startswith(("models:/", "runs:/")):
+        return Pipeline.from_registry(str(model), root)
+    path = Path(model).expanduser()
+    if (path / BUNDLE).is_file():
+        return Pipeline.load(path)
+    if (path / "segmenter").is_dir() and (path / "grasp").is_dir():
+        return Pipeline.from_checkpoints(path / "segmenter", path / "grasp")
+    raise PipelineError(
+        f"{model}: not a registry URI (models:/NAME@ALIAS), a pipeline bundle ({BUNDLE}) or a folder with "
+        "segmenter/ and grasp/ checkpoints"
+    )

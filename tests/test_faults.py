@@ -1,0 +1,110 @@
+"""Faults and scale-out as users meet them: a training killed part-way, an interrupted `dvc repro`, and
+training with DDP over two CPU processes, each in a tiny copy of the project."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from maskgd.tracking import GRASP_WHOLE_IMAGE, SEGMENTER, use_store
+
+from conftest import TINY_TRAINING, dvc, run, set_param
+
+ENV = os.environ | {
+    "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+    "DVC_NO_ANALYTICS": "1",
+    "MLFLOW_DISABLE_TELEMETRY": "true",
+    "CI": "1",
+}
+
+
+def wait_for(condition, what: str, process: subprocess.Popen, timeout: float = 180.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert process.poll() is None, f"the process ended (status {process.returncode}) before {what}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def written(path: Path):
+    """A condition: ``path`` exists and its size held for three polls (its writer is done with it)."""
+    sizes = []
+
+    def check() -> bool:
+        if not path.exists():
+            return False
+        sizes.append(path.stat().st_size)
+        return len(sizes) >= 3 and len(set(sizes[-3:])) == 1
+
+    return check
+
+
+def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_path):
+    for key, value in TINY_TRAINING.items():
+        set_param(project, key, value)
+    set_param(project, "train_grasp.max_epochs", 8)
+    set_param(project, "train_grasp.val_check_interval", 0.5)
+    dvc(project, "repro", "augment")
+    stage = [sys.executable, "pipelines/train_grasp.py", "whole_image"]
+    last = project / "models/grasp_whole_image/last.ckpt"
+
+    with (tmp_path / "first.log").open("w") as log:
+        first = subprocess.Popen(stage, cwd=project, env=ENV, stdout=log, stderr=subprocess.STDOUT)
+        # Killed (no chance to clean up) once the first checkpoint is written and complete.
+        wait_for(written(last), "a checkpoint", first)
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+    assert first.returncode == -signal.SIGKILL, "the training finished before it could be killed"
+    saved = torch.load(last, map_location="cpu", weights_only=False)
+    assert 0 < saved["global_step"] and saved["epoch"] < 8
+    run_id = json.loads((project / "models/grasp_whole_image/fingerprint.json").read_text())["run_id"]
+
+    run(stage, project)
+    metrics = json.loads((project / "metrics/train_grasp_whole_image.json").read_text())
+    assert metrics["resumed"] is True and metrics["epochs"] == 8
+    assert metrics["mlflow_run_id"] == run_id  # the same MLflow run goes on
+    assert 0 <= metrics["val_accuracy"] <= 1 and metrics["registered_version"] == 1
+    client = use_store(project)
+    steps = [m.step for m in client.get_metric_history(run_id, "train/loss_step")]
+    assert max(steps) > saved["global_step"]
+
+
+def test_interrupted_repro_runs_again_cleanly(project):
+    command = [sys.executable, "-m", "dvc", "repro", "augment"]
+    interrupted = subprocess.Popen(
+        command, cwd=project, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    for line in interrupted.stdout:
+        if "Running stage 'mask_label'" in line:
+            os.killpg(interrupted.pid, signal.SIGINT)  # Ctrl-C, as a person stops it
+            break
+    interrupted.communicate(timeout=120)
+    assert interrupted.returncode != 0
+    assert "Running stage 'mask_label'" in dvc(project, "repro", "augment")
+    assert "Data and pipelines are up to date" in dvc(project, "status", "augment")
+    assert "up to date" in dvc(project, "repro", "augment")
+
+
+def test_training_scales_out_with_ddp_over_two_processes(project):
+    for key, value in TINY_TRAINING.items():
+        set_param(project, key, value)
+    set_param(project, "trainer.devices", 2)
+    set_param(project, "trainer.strategy", "ddp")
+    result = run([sys.executable, "-m", "dvc", "repro", "train_grasp_whole_image", "train_segmenter"], project)
+    log = result.stdout + result.stderr
+    assert "MEMBER: 2/2" in log  # Lightning started the second rank
+    client = use_store(project)
+    for name, metrics_file in ((SEGMENTER, "train_segmenter"), (GRASP_WHOLE_IMAGE, "train_grasp_whole_image")):
+        metrics = json.loads((project / f"metrics/{metrics_file}.json").read_text())
+        # One run and one registered version per stage: only rank 0 logs and registers.
+        experiment = client.get_experiment_by_name(name)
+        assert len(client.search_runs([experiment.experiment_id])) == 1
+        assert metrics["registered_version"] == 1 and metrics["epochs"] == 1

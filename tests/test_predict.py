@@ -1,0 +1,271 @@
+"""The pipeline on a user's images: `maskgd.Pipeline`, `maskgd predict`, and the served `maskgd` model."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from dataclasses import asdict
+from pathlib import Path
+
+import cv2
+import lightning as L
+import mlflow
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from maskgd import Pipeline
+from maskgd.augment import ViewConfig, view_image
+from maskgd.cli import main as cli
+from maskgd.data import read_cornell
+from maskgd.data.images import write_depth
+from maskgd.evaluation import to_tensor
+from maskgd.masks import whiten
+from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
+from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.pipeline import PipelineError, parse_target
+from maskgd.serving import encode_image, log_pipeline_model
+from maskgd.tracking import PIPELINE, use_store
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.segmentation import SegmenterLitModule
+from test_detector import TINY
+
+VIEW = ViewConfig(crop=320, size=64)
+TINY_SEGMENTER = {"encoder": "vgg11", "width": 0.125, "decoder_channels": (8, 8, 16, 16)}
+
+
+class ForegroundSegmenter(nn.Module):
+    """A stand-in segmenter with a known answer: pixels far from the frame's border colour."""
+
+    def predict_masks(self, images: torch.Tensor) -> torch.Tensor:
+        border = torch.cat([images[..., 0, :], images[..., -1, :]], dim=-1).median(dim=-1).values
+        return (images - border[..., None, None]).abs().sum(1) > 0.25
+
+
+def tiny_detector() -> nn.Module:
+    torch.manual_seed(0)
+    return build_detector(DetectorConfig(**TINY)).eval()
+
+
+def scene(discs: list[tuple[int, int, int]], size=(480, 640)) -> np.ndarray:
+    """A grey table with dark discs ``(x, y, radius)``."""
+    rgb = np.full((*size, 3), 170, np.uint8)
+    for x, y, radius in discs:
+        cv2.circle(rgb, (x, y), radius, (40, 60, 160), -1)
+    return rgb
+
+
+@pytest.fixture(scope="module")
+def pipeline() -> Pipeline:
+    return Pipeline(ForegroundSegmenter(), tiny_detector(), VIEW, angle_bins=19)
+
+
+def test_grasps_come_back_in_the_input_frame(pipeline):
+    rgb = scene([(320, 240, 40)])
+    prediction = pipeline.predict(rgb, top_k=3)
+    (found,) = prediction.objects
+    assert found.target and (prediction.width, prediction.height) == (640, 480)
+    true_mask = scene([(320, 240, 40)])[..., 0] < 100
+    assert np.logical_and(found.mask, true_mask).sum() / np.logical_or(found.mask, true_mask).sum() > 0.9
+    x0, y0, x1, y1 = found.bbox
+    assert abs(x0 - 280) <= 6 and abs(x1 - 360) <= 6 and abs(y0 - 200) <= 6 and abs(y1 - 280) <= 6
+
+    # The same detections by hand: the view, whitened with the object's mask, then scaled back.
+    image, _, (left, top, side) = view_image(rgb, None, VIEW)
+    view_mask = ForegroundSegmenter().predict_masks(to_tensor(image)[None])[0].numpy()
+    with torch.no_grad():
+        (detection,) = pipeline.detector([to_tensor(whiten(image, view_mask))])
+    expected = decode_detections(detection)[:3]
+    assert len(found.grasps) == len(expected) > 0
+    scale = side / VIEW.size
+    for got, want in zip(found.grasps, expected, strict=True):
+        assert got.grasp.x == pytest.approx(left + want.grasp.x * scale)
+        assert got.grasp.y == pytest.approx(top + want.grasp.y * scale)
+        assert (got.grasp.w, got.grasp.h) == pytest.approx((want.grasp.w * scale, want.grasp.h * scale))
+        assert got.grasp.theta == want.grasp.theta and got.score == want.score
+    assert prediction.best == found.grasps[0]
+
+
+def test_the_target_is_chosen_by_index_pixel_or_size(pipeline):
+    rgb = scene([(250, 200, 22), (390, 250, 35), (320, 330, 15)])  # three objects, apart
+    everything = pipeline.predict(rgb)
+    assert [o.target for o in everything.objects] == [True, True, True]
+    areas = [o.area for o in everything.objects]
+    assert areas == sorted(areas, reverse=True)  # index 0 is the largest
+    largest = pipeline.predict(rgb, target="largest")
+    assert [o.target for o in largest.objects] == [True, False, False]
+    assert all(not o.grasps for o in largest.objects[1:])
+    on_small = pipeline.predict(rgb, target=(320, 330))
+    assert [o.target for o in on_small.objects] == [False, False, True]
+    assert pipeline.predict(rgb, target=1).objects[1].target
+    nowhere = pipeline.predict(rgb, target=(20, 20))
+    assert not any(o.target for o in nowhere.objects) and nowhere.best is None and "no object at" in nowhere.note
+    assert "no object 7" in pipeline.predict(rgb, target=7).note
+    assert pipeline.predict(np.full((480, 640, 3), 170, np.uint8)).to_dict()["note"] == "no object found"
+
+
+def test_targets_parse_from_text():
+    assert parse_target("all") == "all" and parse_target("largest") == "largest"
+    assert parse_target("2") == 2 and parse_target("12.5, 40") == (12.5, 40.0)
+    with pytest.raises(PipelineError, match="expected all, largest"):
+        parse_target("biggest")
+
+
+def test_bad_input_is_refused_with_a_reason(pipeline):
+    rgb = scene([(320, 240, 40)])
+    with pytest.raises(PipelineError, match="empty"):
+        pipeline.predict(np.zeros((0, 0, 3), np.uint8))
+    with pytest.raises(PipelineError, match="RGB image"):
+        pipeline.predict(rgb[..., 0])
+    with pytest.raises(PipelineError, match="depth map is 320x240, the image 640x480"):
+        pipeline.predict(rgb, depth=np.ones((240, 320), np.float32))
+    rgd = Pipeline(ForegroundSegmenter(), pipeline.detector, ViewConfig(input="rgd"), 19)
+    with pytest.raises(PipelineError, match="RGD"):
+        rgd.predict(rgb)
+
+
+def test_any_frame_size_works(pipeline):
+    for shape in ((300, 300), (720, 1280), (480, 360)):
+        height, width = shape
+        rgb = scene([(width // 2, height // 2, 30)], size=shape)
+        prediction = pipeline.predict(rgb)
+        assert (prediction.width, prediction.height) == (width, height)
+        assert prediction.objects and prediction.objects[0].mask.shape == shape
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory) -> Path:
+    """A saved pipeline of tiny real (untrained) models."""
+    torch.manual_seed(0)
+    segmenter = Segmenter(SegmenterConfig(**TINY_SEGMENTER))
+    return Pipeline(segmenter, tiny_detector(), VIEW, 19).save(tmp_path_factory.mktemp("bundle") / "pipeline")
+
+
+def test_a_saved_pipeline_loads_back_and_predicts_the_same(bundle, synthetic_root):
+    sample = next(iter(read_cornell(synthetic_root)))
+    first = Pipeline.load(bundle).predict(sample.rgb).to_dict()
+    assert first == Pipeline.load(bundle).predict(sample.rgb).to_dict()
+    with pytest.raises(PipelineError, match="not a readable pipeline bundle"):
+        Pipeline.load(bundle.parent)
+
+
+def one_step_checkpoint(module: L.LightningModule, batch, path: Path) -> Path:
+    trainer = L.Trainer(max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False)
+    trainer.fit(module, torch.utils.data.DataLoader([batch], batch_size=None))
+    trainer.save_checkpoint(path)
+    return path
+
+
+def test_checkpoints_of_the_training_stages_make_a_pipeline(tmp_path, synthetic_root):
+    image = torch.rand(3, 64, 64)
+    target = {"boxes": torch.tensor([[10.0, 20, 40, 30]]), "labels": torch.tensor([4])}
+    grasping = GraspLitModule(model=TINY, view=asdict(VIEW))
+    detector = one_step_checkpoint(grasping, ([image], [target], [0]), tmp_path / "grasp.ckpt")
+    segmenting = SegmenterLitModule(model=TINY_SEGMENTER)
+    segmenter = one_step_checkpoint(segmenting, (image[None], torch.ones(1, 1, 64, 64)), tmp_path / "seg.ckpt")
+    pipeline = Pipeline.from_checkpoints(segmenter, detector)
+    assert pipeline.view == VIEW and pipeline.angle_bins == 19
+    assert pipeline.predict(next(iter(read_cornell(synthetic_root))).rgb).width == 640
+
+    half = tmp_path / "half.ckpt"
+    half.write_bytes(detector.read_bytes()[:1000])  # a checkpoint cut short when the copy died
+    with pytest.raises(ValueError, match="half.ckpt: not a readable GraspLitModule checkpoint"):
+        Pipeline.from_checkpoints(segmenter, half)
+    with pytest.raises(ValueError, match="no checkpoint here"):
+        Pipeline.from_checkpoints(tmp_path / "missing", detector)
+
+
+def test_predict_command_reports_each_image_and_draws_overlays(bundle, synthetic_root, tmp_path, capsys):
+    good = sorted(synthetic_root.rglob("pcd*r.png"))[:2]
+    not_an_image = tmp_path / "notes.png"
+    not_an_image.write_text("not a picture")
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    out = tmp_path / "grasps.json"
+    status = cli(
+        ["predict", *map(str, [good[0], not_an_image, empty, good[1]]), "--model", str(bundle), "--out", str(out),
+         "--overlay", str(tmp_path / "overlays"), "--target", "largest"]
+    )  # fmt: skip
+    assert status == 1  # some images failed ...
+    images = json.loads(out.read_text())["images"]
+    assert [("error" in entry) for entry in images] == [False, True, True, False]  # ... and the others did not
+    assert str(not_an_image) in images[1]["error"] and str(empty) in images[2]["error"]
+    assert str(not_an_image) in capsys.readouterr().err
+    for entry in (images[0], images[3]):
+        assert entry["width"] == 640 and entry["height"] == 480
+        for found in entry["objects"]:
+            assert set(found) == {"index", "area", "bbox", "target", "grasps"}
+            for grasp in found["grasps"]:
+                assert set(grasp) == {"x", "y", "theta", "w", "h", "score"}
+    assert sorted(p.name for p in (tmp_path / "overlays").iterdir()) == sorted(f"{p.stem}_grasps.png" for p in good)
+
+    assert cli(["predict", str(good[0]), "--model", str(bundle)]) == 0
+    assert json.loads(capsys.readouterr().out)["images"][0]["image"] == str(good[0])
+
+
+def test_predict_command_refuses_a_missing_model_or_a_mismatched_depth(bundle, synthetic_root, tmp_path, capsys):
+    image = sorted(synthetic_root.rglob("pcd*r.png"))[0]
+    assert cli(["predict", str(image), "--model", str(tmp_path / "nowhere")]) == 1
+    assert "nowhere: not a registry URI" in capsys.readouterr().err
+    assert cli(["predict", str(image), "--model", "models:/maskgd@champion", "--root", str(tmp_path)]) == 1
+    assert "models:/maskgd@champion: not found in the registry" in capsys.readouterr().err
+    depth = tmp_path / "small_depth.tiff"
+    write_depth(depth, np.ones((100, 100), np.float32))
+    assert cli(["predict", str(image), "--depth", str(depth), "--model", str(bundle)]) == 1
+    assert "depth map is 100x100, the image 640x480" in capsys.readouterr().err
+    assert cli(["predict", str(image), str(image), "--depth", str(depth), "--model", str(bundle)]) == 2
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthetic_root, tmp_path):
+    use_store(mlflow_root)
+    with mlflow.start_run():
+        log_pipeline_model(Pipeline.load(bundle), PIPELINE)
+    client = use_store(mlflow_root)
+    client.set_registered_model_alias(PIPELINE, "champion", "1")
+    rgb = next(iter(read_cornell(synthetic_root))).rgb
+    loaded = mlflow.pyfunc.load_model("models:/maskgd@champion")
+    expected = Pipeline.load(bundle).predict(rgb, target="largest").to_dict()
+
+    port = free_port()
+    env = os.environ | {"MLFLOW_TRACKING_URI": client.tracking_uri, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    mlflow_cli = [sys.executable, "-m", "mlflow", "models", "serve", "-m", "models:/maskgd@champion"]
+    log = (tmp_path / "serve.log").open("w")
+    server = subprocess.Popen(
+        [*mlflow_cli, "--env-manager", "local", "--host", "127.0.0.1", "--port", str(port)],
+        env=env, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/ping", timeout=2):
+                    break
+            except OSError:
+                assert server.poll() is None, (tmp_path / "serve.log").read_text()
+                assert time.monotonic() < deadline, "the model server did not start"
+                time.sleep(0.5)
+        rows = [{"image": encode_image(rgb), "target": "largest"}, {"image": "bm90IGFuIGltYWdl", "target": "all"}]
+        request = urllib.request.Request(
+            f"http://127.0.0.1:{port}/invocations",
+            data=json.dumps({"dataframe_records": rows}).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request, timeout=60) as response:
+            answer = json.loads(response.read())["predictions"]
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    assert answer[0] == expected == loaded.predict([rows[0]])[0]
+    assert answer[1] == {"error": "image: not a readable image file"}
