@@ -28,6 +28,7 @@ STAGE = re.compile(r"Running stage '([^']+)'")
 def timed_repro(clone: Path) -> tuple[dict[str, float], float, str]:
     env = os.environ | {
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+        "PYTHONPATH": str(clone / "src"),  # the clone's library, not an editable install's
         "DVC_NO_ANALYTICS": "1",
         "MLFLOW_DISABLE_TELEMETRY": "true",
         "CI": "1",
