@@ -99,6 +99,7 @@ stages:
       - data/prepared/${dataset}
     params:
       - segment
+      - train_grasp.whiten_training_with
     outs:
       - data/segmented/${dataset}
     metrics:

@@ -60,7 +60,7 @@ split:
   val_fraction: 0.15
   seed: 0
   background_shift: true  # synthetic data: the test scenes again on the other background family
-  multi_object_scenes: 40  # synthetic data: scenes of 2-5 test objects, each one a target in turn (0: none)
+  multi_object_scenes: 30  # synthetic data: scenes of 2-5 test objects, each one a target in turn (0: none)
 
 augment:
   size: 160             # side of the square view the dataset's crop is resized to
@@ -127,7 +127,7 @@ train_grasp:
   warmup_steps: 50
   weight_decay: 0.0001
   max_epochs: 3
-  val_check_interval: 0.5         # validate twice an epoch
+  val_check_interval: 1.0         # validations (and checkpoints) an epoch: 0.5 for two
   batch_size: 4
   seed: 0
   num_workers: 0

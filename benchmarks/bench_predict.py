@@ -4,6 +4,7 @@ the latency of one HTTP request to the served `maskgd` model.
     python benchmarks/bench_predict.py                       # a fresh synthetic seed, the project's champion
     python benchmarks/bench_predict.py --model models/ --dataset DIR --format jacquard [--split split.json]
     python benchmarks/bench_predict.py --serve               # also time `mlflow models serve` requests
+    python benchmarks/bench_predict.py --root CLONE          # the registry of another checkout
 
 Each frame goes in whole (640x480 here, 1024x1024 for Jacquard), as a camera image would; the target
 is the largest object, and its top-1 grasp is scored against the frame's labels with the project's
@@ -51,11 +52,11 @@ def frames(args: argparse.Namespace, scratch: Path):
             yield dataset.load(entry)
 
 
-def serve_latency(rgb: np.ndarray, requests: int) -> float:
+def serve_latency(rgb: np.ndarray, requests: int, root: Path) -> float:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = os.environ | {"MLFLOW_TRACKING_URI": tracking_uri(REPO), "MLFLOW_DISABLE_TELEMETRY": "true"}
+    env = os.environ | {"MLFLOW_TRACKING_URI": tracking_uri(root), "MLFLOW_DISABLE_TELEMETRY": "true"}
     server = subprocess.Popen(
         [sys.executable, "-m", "mlflow", "models", "serve", "-m", "models:/maskgd@champion", "--env-manager",
          "local", "--host", "127.0.0.1", "--port", str(port)],
@@ -85,6 +86,7 @@ def serve_latency(rgb: np.ndarray, requests: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", default="models:/maskgd@champion")
+    parser.add_argument("--root", type=Path, default=REPO, help="the project whose registry to use")
     parser.add_argument("--dataset", type=Path, help="a dataset folder (default: a fresh synthetic seed)")
     parser.add_argument("--format", default="cornell", choices=("cornell", "jacquard"))
     parser.add_argument("--split", type=Path, help="score only this split's test images")
@@ -92,7 +94,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--serve", action="store_true", help="also time HTTP requests to the served model")
     args = parser.parse_args()
-    pipeline = load_pipeline(args.model, REPO)
+    pipeline = load_pipeline(args.model, args.root)
     successes, seconds = [], []
     with tempfile.TemporaryDirectory() as scratch:
         for number, sample in enumerate(frames(args, Path(scratch))):
@@ -111,7 +113,7 @@ def main() -> None:
         "predict_fps": round(1 / float(np.mean(seconds)), 2),
     }
     if args.serve:
-        results["http_request_ms"] = round(serve_latency(first, 20), 1)
+        results["http_request_ms"] = round(serve_latency(first, 20, args.root), 1)
     source = str(args.dataset) if args.dataset else f"fresh synthetic seed {args.seed}"
     print(json.dumps({"benchmark": "maskgd predict on unseen frames", **context(), "model": args.model,
                       "data": source, "results": results}, indent=2))  # fmt: skip

@@ -1,4 +1,5 @@
-"""Stage segment: every prepared view whitened with the trained segmenter's mask (stage 2's input)."""
+"""Stage segment: the prepared views whitened with the trained segmenter's mask (stage 2's input at
+validation and test time; its training views too when `train_grasp.whiten_training_with: predicted`)."""
 
 from __future__ import annotations
 
@@ -19,9 +20,11 @@ def main() -> None:
     model = load_trained(SegmenterLitModule, Path("models/segmenter")).model
     prepared, out_dir = Path("data/prepared") / name, Path("data/segmented") / name
     shutil.rmtree(out_dir, ignore_errors=True)
+    parts = sorted(p for p in prepared.iterdir() if (p / "index.json").exists())
+    if params["train_grasp"]["whiten_training_with"] != "predicted":
+        parts = [p for p in parts if p.name != "train"]  # stage 2 trains on the labelled masks: not needed
     report = {
-        part.name: segment_part(model, part, out_dir / part.name, params["segment"]["batch_size"])
-        for part in sorted(p for p in prepared.iterdir() if (p / "index.json").exists())
+        part.name: segment_part(model, part, out_dir / part.name, params["segment"]["batch_size"]) for part in parts
     }
     write_json("metrics/segment.json", report)
     print(json.dumps(report, indent=2))

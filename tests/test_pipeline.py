@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -56,6 +57,12 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert "Table III" in (project / "reports/evaluation.md").read_text()
     assert list((project / "reports/overlays").glob("*.png"))
     assert "evaluate.json" in dvc(project, "metrics", "show")
+    lr = yaml.safe_load((project / "params.yaml").read_text())["train_grasp"]["lr"]
+    set_param(project, "train_grasp.lr", lr * 2)  # one training parameter: that stage and what follows
+    # Nothing upstream re-runs; evaluate follows when the retrained models differ (a dry run cannot know).
+    would_run = re.findall(r"Running stage '([^']+)'", dvc(project, "repro", "--dry"))
+    assert would_run == ["train_grasp", "train_grasp_whole_image"]
+    set_param(project, "train_grasp.lr", lr)
     dvc(project, "plots", "show", "--out", "plots_html")
 
     client = use_store(project)  # the stages found the store through the repository root
@@ -70,7 +77,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     lock = yaml.safe_load((project / "dvc.lock").read_text())
     prepared_hash = next(o["md5"] for o in lock["stages"]["augment"]["outs"] if o["path"] == "data/prepared/synthetic")
     assert training.data.tags["data.data/prepared/synthetic"] == prepared_hash
-    assert float(training.data.params["lr"]) == TINY_TRAINING.get("train_grasp.lr", 0.001)
+    assert float(training.data.params["lr"]) == lr
 
     # The promoted pipeline on images it never saw: a fresh synthetic seed, and real Jacquard frames.
     generate(tmp_path / "fresh", SyntheticConfig(images=2, seed=123, backgrounds=1))
