@@ -7,7 +7,9 @@ at full width, ResNet-101 detector at 600 px), untrained weights, on the same vi
 
 from __future__ import annotations
 
+import argparse
 import json
+from pathlib import Path
 
 import cv2
 
@@ -22,14 +24,16 @@ from maskgd.training.segmentation import SegmenterLitModule
 
 from common import REPO, context
 
-PART = REPO / "data/prepared/synthetic/test_image_wise"
-
 
 def main() -> None:
-    records = read_index(PART)[:30]
-    images = [read_rgb(PART / "images" / f"{r.key}.png") for r in records]
-    segmenter = load_trained(SegmenterLitModule, REPO / "models/segmenter").model
-    detector = load_trained(GraspLitModule, REPO / "models/grasp").model
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--root", type=Path, default=REPO, help="the checkout whose models/ and data/ to use")
+    root = parser.parse_args().root
+    part = root / "data/prepared/synthetic/test_image_wise"
+    records = read_index(part)[:30]
+    images = [read_rgb(part / "images" / f"{r.key}.png") for r in records]
+    segmenter = load_trained(SegmenterLitModule, root / "models/segmenter").model
+    detector = load_trained(GraspLitModule, root / "models/grasp").model
     default = measure_latency(segmenter, detector, images)
     paper_segmenter = Segmenter(SegmenterConfig(encoder="vgg16", width=1.0, decoder_channels=(32, 64, 128, 256)))
     paper_detector = build_detector(DetectorConfig(depth=101, image_size=600, anchor_sizes=(128, 256, 512)))

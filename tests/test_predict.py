@@ -31,7 +31,7 @@ from maskgd.models.detector import DetectorConfig, build_detector, decode_detect
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.pipeline import PipelineError, parse_target
 from maskgd.serving import encode_image, log_pipeline_model
-from maskgd.tracking import PIPELINE, use_store
+from maskgd.tracking import GRASP, PIPELINE, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.segmentation import SegmenterLitModule
 from test_detector import TINY
@@ -269,3 +269,9 @@ def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthe
         server.wait(timeout=30)
     assert answer[0] == expected == loaded.predict([rows[0]])[0]
     assert answer[1] == {"error": "image: not a readable image file"}
+
+    with mlflow.start_run() as run:
+        pass
+    register_pytorch_model(mlflow_root, run.info.run_id, tiny_detector(), GRASP)
+    with pytest.raises(PipelineError, match="not a maskgd pipeline model"):
+        Pipeline.from_registry(f"models:/{GRASP}/1", mlflow_root)

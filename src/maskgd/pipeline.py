@@ -162,7 +162,10 @@ class Pipeline:
             model = mlflow.pyfunc.load_model(uri)
         except (MlflowException, OSError) as error:
             raise PipelineError(f"{uri}: not found in the registry at {root / 'mlruns'} ({error})") from error
-        return model.unwrap_python_model().pipeline
+        try:
+            return model.unwrap_python_model().pipeline
+        except (MlflowException, AttributeError):
+            raise PipelineError(f"{uri}: not a maskgd pipeline model (the evaluate stage registers those)") from None
 
     def save(self, out_dir: Path) -> Path:
         """Write the pipeline as a bundle folder (what the registered ``maskgd`` model carries)."""

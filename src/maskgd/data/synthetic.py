@@ -306,9 +306,10 @@ def find_grasps(
 def _edge_normals(part: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Closing directions normal to a part's edges, in degrees (any direction for a round part)."""
     if len(part) > 12:
-        # Round: every direction is a normal. Label them 30 degrees apart, so that any grasp across
-        # the part is within 15 degrees of a labelled one (sparse labels would fail good grasps).
-        return rng.uniform(0, 30) + np.arange(-90, 90, 30)
+        # Round: every direction is a normal. Label them 15 degrees apart: a good grasp must match one
+        # label in angle (within 30 degrees) and in overlap (Jaccard 0.25) at once, and with labels at
+        # random offsets 30 degrees apart, grasps through the centre often matched neither.
+        return rng.uniform(0, 15) + np.arange(-90, 90, 15)
     # Edge direction (dx, dy) has the normal (dy, -dx); the angle is counter-clockwise on screen.
     edges = np.roll(part, -1, axis=0) - part
     return np.degrees(np.arctan2(edges[:, 0], edges[:, 1]))
