@@ -40,7 +40,6 @@ from maskgd.tracking import (
 )
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
-from maskgd.training.segmentation import SegmenterLitModule
 
 from common import ROOT, dataset_params, load_params, write_json
 
@@ -68,8 +67,9 @@ def main() -> None:
     stage, split_params = params["evaluate"], params["split"]
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
     bins = params["train_grasp"]["model"]["angle_bins"]
-    segmenter = load_trained(SegmenterLitModule, Path("models/segmenter")).model
-    maskgd = load_trained(GraspLitModule, Path("models/grasp")).model
+    # The deployable pipeline (registered as `maskgd` below): its segmenter and detector are Mask-GD's rows.
+    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"))
+    segmenter, maskgd = deployable.segmenter, deployable.detector
     whole = load_trained(GraspLitModule, Path("models/grasp_whole_image")).model
 
     metrics: dict = {}
@@ -124,9 +124,8 @@ def main() -> None:
             4,
         )
 
-    # The deployable pipeline (what is registered as `maskgd` below) on multi-object frames, each
-    # object the target in turn; the whole-image detector cannot be told which object is meant.
-    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"))
+    # The deployable pipeline on multi-object frames, each object the target in turn; the whole-image
+    # detector cannot be told which object is meant.
     multi_dir = Path("data/splits") / name / "multi_object"
     if multi_dir.exists():
         baseline = Pipeline(WholeView(), whole, deployable.view, bins)

@@ -46,6 +46,11 @@ class ViewConfig:
         if self.input not in INPUTS:
             raise ValueError(f"input must be one of {INPUTS}, got {self.input!r}")
 
+    @classmethod
+    def from_dict(cls, fields: dict) -> ViewConfig:
+        """From ``asdict(config)`` read back from JSON or a checkpoint (lists become tuples again)."""
+        return cls(**fields | {"depth_range_m": tuple(fields["depth_range_m"])})
+
 
 @dataclass(frozen=True)
 class AugmentConfig:

@@ -143,8 +143,7 @@ class Pipeline:
         grasping = load_trained(GraspLitModule, detector)
         if grasping.hparams.get("view") is None:
             raise PipelineError(f"{detector}: the checkpoint does not say which view it was trained on")
-        view = grasping.hparams["view"]
-        view = ViewConfig(**view | {"depth_range_m": tuple(view["depth_range_m"])})
+        view = ViewConfig.from_dict(grasping.hparams["view"])
         segmenting = load_trained(SegmenterLitModule, segmenter)
         return cls(segmenting.model, grasping.model, view, grasping.config.angle_bins, **options)
 
@@ -187,8 +186,8 @@ class Pipeline:
             detector = torch.load(bundle_dir / "detector.pt", map_location="cpu", weights_only=False)
         except (OSError, ValueError, RuntimeError, EOFError) as error:
             raise PipelineError(f"{bundle_dir}: not a readable pipeline bundle ({error})") from error
-        view = settings["view"] | {"depth_range_m": tuple(settings["view"]["depth_range_m"])}
-        return cls(segmenter, detector, ViewConfig(**view), settings["angle_bins"], settings["min_object_area"])
+        view = ViewConfig.from_dict(settings["view"])
+        return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"])
 
     # Prediction.
 
@@ -208,9 +207,10 @@ class Pipeline:
             key=lambda i: -stats[i, cv2.CC_STAT_AREA],
         )
         scale = side / self.view.size
-        frame_masks = [_to_frame(labels == i, (height, width), (left, top, side)) for i in components]
+        view_masks = [labels == i for i in components]
+        frame_masks = [_to_frame(m, (height, width), (left, top, side)) for m in view_masks]
         chosen, note = _choose(target, frame_masks)
-        whitened = [to_tensor(whiten(image, labels == components[i])) for i in chosen]
+        whitened = [to_tensor(whiten(image, view_masks[i])) for i in chosen]
         detections = self.detector(whitened) if whitened else []
         grasps = {
             i: tuple(

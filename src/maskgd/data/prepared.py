@@ -71,8 +71,7 @@ def read_view_config(prepared_dir: Path) -> ViewConfig:
     path = Path(prepared_dir) / VIEW
     if not path.exists():
         raise FileNotFoundError(f"{path}: no view geometry here; run the augment stage first")
-    fields = json.loads(path.read_text())
-    return ViewConfig(**fields | {"depth_range_m": tuple(fields["depth_range_m"])})
+    return ViewConfig.from_dict(json.loads(path.read_text()))
 
 
 def read_index(part_dir: Path) -> list[PreparedRecord]:

@@ -468,8 +468,7 @@ def generate_multi_object(
     ``pcdXXXXinstances.png`` (object ``k`` has grey value ``k``) and ``pcdXXXXobjects.json`` (each
     object's id, instance and grasps): a test set for choosing the target among several objects."""
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        raise FileExistsError(f"{out_dir}: not empty; generate into a new folder")
+    _require_empty(out_dir)
     low, high = objects_per_scene
     if not 1 <= low <= high or high > len(object_ids):
         raise ValueError(f"objects_per_scene {objects_per_scene}: needs 1 <= low <= high <= {len(object_ids)} objects")
@@ -481,13 +480,11 @@ def generate_multi_object(
         pick = _rng(config, _MULTI_OBJECT, index, 1)
         chosen = pick.choice(np.asarray(object_ids), int(pick.integers(low, high + 1)), replace=False)
         scene = render_multi_object_scene(config, index, [int(i) for i in chosen], backgrounds)
-        folder, stem = out_dir / image_folder(scene.image_id), f"pcd{scene.image_id:04d}"
-        write_rgb(folder / f"{stem}r.png", scene.rgb)
-        write_depth(folder / f"{stem}d.tiff", scene.depth)
-        write_mask(folder / f"{stem}mask.png", scene.instances > 0)
+        grasps = [g for o in scene.objects for g in o.grasps]
+        folder, stem = _write_frame(
+            out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.instances > 0, grasps, []
+        )
         cv2.imwrite(str(folder / f"{stem}instances.png"), scene.instances)
-        write_rectangles(folder / f"{stem}cpos.txt", [g for o in scene.objects for g in o.grasps])
-        write_rectangles(folder / f"{stem}cneg.txt", [])
         (folder / f"{stem}objects.json").write_text(
             json.dumps([{**asdict(o), "grasps": [list(g.as_tuple()) for g in o.grasps]} for o in scene.objects])
         )
@@ -511,17 +508,33 @@ def read_scene_objects(rgb_path: Path) -> tuple[np.ndarray, list[PlacedObject]]:
     return instances, objects
 
 
-def _write_scene(out_dir: Path, config: SyntheticConfig, scene: Scene) -> None:
-    folder = out_dir / image_folder(scene.image_id)
-    stem = f"pcd{scene.image_id:04d}"
-    write_rgb(folder / f"{stem}r.png", scene.rgb)
-    write_mask(folder / f"{stem}mask.png", scene.mask)
-    write_rectangles(folder / f"{stem}cpos.txt", scene.grasps)
-    write_rectangles(folder / f"{stem}cneg.txt", scene.negatives)
+def _write_frame(
+    out_dir: Path,
+    config: SyntheticConfig,
+    image_id: int,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    grasps: list[Grasp],
+    negatives: list[Grasp],
+) -> tuple[Path, str]:
+    """One frame's Cornell files; returns its folder and file stem (``pcdXXXX``)."""
+    folder = out_dir / image_folder(image_id)
+    stem = f"pcd{image_id:04d}"
+    write_rgb(folder / f"{stem}r.png", rgb)
+    write_mask(folder / f"{stem}mask.png", mask)
+    write_rectangles(folder / f"{stem}cpos.txt", grasps)
+    write_rectangles(folder / f"{stem}cneg.txt", negatives)
     if config.depth_format == "tiff":
-        write_depth(folder / f"{stem}d.tiff", scene.depth)
+        write_depth(folder / f"{stem}d.tiff", depth)
     else:
-        write_point_cloud(folder / f"{stem}.txt", scene.depth)
+        write_point_cloud(folder / f"{stem}.txt", depth)
+    return folder, stem
+
+
+def _require_empty(out_dir: Path) -> None:
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise FileExistsError(f"{out_dir}: not empty; generate into a new folder")
 
 
 def _background_name(background_id: int) -> str:
@@ -533,7 +546,7 @@ def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: list[int]) 
     rows = []
     for index in indices:
         scene = render_scene(config, index, backgrounds)
-        _write_scene(out_dir, config, scene)
+        _write_frame(out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.mask, scene.grasps, scene.negatives)
         rows.append((scene.image_id, scene.object_id, scene.background_id, len(scene.grasps), len(scene.negatives)))
     return rows
 
@@ -545,8 +558,7 @@ def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | No
     other background family, that is how the background-shift test set is made.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        raise FileExistsError(f"{out_dir}: not empty; generate into a new folder")
+    _require_empty(out_dir)
     scenes = sorted(indices) if indices is not None else list(range(config.images))
     if any(not 0 <= i < config.images for i in scenes):
         raise ValueError(f"scene indices must lie in 0..{config.images - 1}")

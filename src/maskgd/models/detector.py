@@ -33,7 +33,7 @@ from torchvision.ops import MultiScaleRoIAlign, batched_nms, remove_small_boxes
 from torchvision.ops.misc import FrozenBatchNorm2d
 
 from maskgd.grasp import DEFAULT_ANGLE_BINS, Grasp, from_detections
-from maskgd.models.weights import apply_weights, load_weights
+from maskgd.models.weights import apply_weights, load_weights, names_weights
 
 RESNETS = {
     18: (resnet.resnet18, ResNet18_Weights.IMAGENET1K_V1),
@@ -124,8 +124,7 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
     builder, imagenet = RESNETS[config.depth]
     state = load_weights(config.pretrained, imagenet) if initial_weights else None
     # Pretrained statistics are kept as they are (frozen batch norm), as torchvision's detectors do.
-    frozen = config.pretrained not in (None, "", "none")
-    net = builder(weights=None, norm_layer=FrozenBatchNorm2d if frozen else nn.BatchNorm2d)
+    net = builder(weights=None, norm_layer=FrozenBatchNorm2d if names_weights(config.pretrained) else nn.BatchNorm2d)
     if state is not None:
         apply_weights(net, state, config.pretrained)
     backbone, box_head = _Backbone(net), _Layer4Head(net)

@@ -13,11 +13,16 @@ class WeightsError(RuntimeError):
     """Weights that were asked for and cannot be had; the message says where they were looked for."""
 
 
+def names_weights(spec: str | None) -> bool:
+    """Whether ``spec`` asks for pretrained weights (``imagenet`` or a path) rather than ``none``."""
+    return spec not in (None, "", "none")
+
+
 def load_weights(spec: str | None, imagenet: WeightsEnum) -> dict[str, torch.Tensor] | None:
     """A state dict for ``spec``: ``none`` (None), ``imagenet`` (torchvision's weights, from its
     cache under ``$TORCH_HOME/hub/checkpoints`` or downloaded where there is a network), or a path
     to a file saved with ``torch.save(state_dict)``."""
-    if spec in (None, "", "none"):
+    if not names_weights(spec):
         return None
     if spec == "imagenet":
         cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(imagenet.url).name
