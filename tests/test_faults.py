@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import torch
+import yaml
 
 from maskgd.tracking import GRASP_WHOLE_IMAGE, SEGMENTER, use_store
 
@@ -33,19 +34,6 @@ def wait_for(condition, what: str, process: subprocess.Popen, timeout: float = 1
         time.sleep(0.05)
 
 
-def written(path: Path):
-    """A condition: ``path`` exists and its size held for three polls (its writer is done with it)."""
-    sizes = []
-
-    def check() -> bool:
-        if not path.exists():
-            return False
-        sizes.append(path.stat().st_size)
-        return len(sizes) >= 3 and len(set(sizes[-3:])) == 1
-
-    return check
-
-
 def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_path):
     for key, value in TINY_TRAINING.items():
         set_param(project, key, value)
@@ -57,8 +45,9 @@ def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_
 
     with (tmp_path / "first.log").open("w") as log:
         first = subprocess.Popen(stage, cwd=project, env=ENV, stdout=log, stderr=subprocess.STDOUT)
-        # Killed (no chance to clean up) once the first checkpoint is written and complete.
-        wait_for(written(last), "a checkpoint", first)
+        # Killed (no chance to clean up) once the first checkpoint is there. Lightning writes it to a
+        # temporary file and moves it into place, so a checkpoint that exists is complete.
+        wait_for(last.exists, "a checkpoint", first)
         first.send_signal(signal.SIGKILL)
         first.wait()
     assert first.returncode == -signal.SIGKILL, "the training finished before it could be killed"
@@ -76,19 +65,28 @@ def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_
     assert max(steps) > saved["global_step"]
 
 
-def test_interrupted_repro_runs_again_cleanly(project):
+def test_interrupted_repro_runs_again_cleanly(project, tmp_path):
+    # The stage waits, once its outputs are written, until the test has interrupted it: the Ctrl-C
+    # always lands mid-stage, however fast the machine.
+    stages = yaml.safe_load((project / "dvc.yaml").read_text())
+    stages["stages"]["mask_label"]["cmd"] += " && python tests/stage_gate.py"
+    (project / "dvc.yaml").write_text(yaml.safe_dump(stages, sort_keys=False))
+    gate = tmp_path / "mask_label_waiting"
     command = [sys.executable, "-m", "dvc", "repro", "augment"]
-    interrupted = subprocess.Popen(
-        command, cwd=project, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True,
-    )  # fmt: skip
-    for line in interrupted.stdout:
-        if "Running stage 'mask_label'" in line:
-            os.killpg(interrupted.pid, signal.SIGINT)  # Ctrl-C, as a person stops it
-            break
-    interrupted.communicate(timeout=120)
-    assert interrupted.returncode != 0
-    assert "Running stage 'mask_label'" in dvc(project, "repro", "augment")
+    with (tmp_path / "interrupted.log").open("w") as log:
+        interrupted = subprocess.Popen(
+            command, cwd=project, env=ENV | {"MASKGD_TEST_GATE": str(gate)}, stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )  # fmt: skip
+        wait_for(gate.exists, "the mask_label stage to reach its gate", interrupted)
+        os.killpg(interrupted.pid, signal.SIGINT)  # Ctrl-C, as a person stops it
+        interrupted.wait(timeout=120)
+    assert interrupted.returncode != 0, (tmp_path / "interrupted.log").read_text()
+    assert any((project / "data/masks/synthetic").glob("*.png"))  # written, but never recorded in dvc.lock
+
+    again = dvc(project, "repro", "augment")
+    assert "Stage 'download' didn't change, skipping" in again  # finished before the interruption: cached
+    assert "Running stage 'mask_label'" in again and "Running stage 'augment'" in again
     assert "Data and pipelines are up to date" in dvc(project, "status", "augment")
     assert "up to date" in dvc(project, "repro", "augment")
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from mlflow import MlflowClient
@@ -41,18 +42,23 @@ def _version(client: MlflowClient, name: str, version: str):
         raise RegistryError(f"model {name!r} has no version {version}") from error
 
 
-def _set_alias(client: MlflowClient, name: str, alias: str, version: str, attempts: int = 8) -> None:
-    """Point ``alias`` at ``version``. MLflow's SQL store moves an alias by a read then a write, so
-    two processes moving it at once can collide on its unique key; the loser waits and writes again."""
+def _write(call: Callable[[], object], attempts: int = 8) -> None:
+    """One registry write, retried where concurrent writers collide: MLflow's SQL store moves an alias
+    by a read then a write, so two processes moving it at once can collide on its unique key, and
+    SQLite refuses a write while another holds the lock. The loser waits and writes again."""
     for attempt in range(attempts):
         try:
-            client.set_registered_model_alias(name, alias, str(version))
+            call()
             return
         except MlflowException as error:
-            collided = "UNIQUE constraint" in str(error) or "IntegrityError" in str(error)
+            collided = any(sign in str(error) for sign in ("UNIQUE constraint", "IntegrityError", "database is locked"))
             if not collided or attempt == attempts - 1:
                 raise
             time.sleep(0.05 * (attempt + 1) * (1 + random.random()))
+
+
+def _set_alias(client: MlflowClient, name: str, alias: str, version: str) -> None:
+    _write(lambda: client.set_registered_model_alias(name, alias, str(version)))
 
 
 def champion(client: MlflowClient, name: str):
@@ -71,7 +77,7 @@ def record_and_promote(
     replaced: the scores cannot be compared)."""
     _version(client, name, version)
     for key, value in {SCORE_TAG: f"{score:.6f}", SPLIT_TAG: split, **(extra_tags or {})}.items():
-        client.set_model_version_tag(name, str(version), key, value)
+        _write(lambda key=key, value=value: client.set_model_version_tag(name, str(version), key, value))
     _set_alias(client, name, CHALLENGER, version)
     current = champion(client, name)
     current_score = None
