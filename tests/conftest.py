@@ -92,10 +92,9 @@ def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return result
 
 
-@pytest.fixture
-def project(tmp_path) -> Path:
-    """A git + DVC copy of the repository's tracked files, with tiny parameters."""
-    copy = tmp_path / "project"
+def make_project(copy: Path, workers: int = 1) -> Path:
+    """A git + DVC copy of the repository's tracked files at ``copy``, with tiny parameters and
+    ``workers`` processes in each data stage."""
     tracked = subprocess.run(
         ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
         cwd=REPO,
@@ -109,8 +108,9 @@ def project(tmp_path) -> Path:
             shutil.copy2(REPO / name, copy / name)
     (copy / "dvc.lock").unlink(missing_ok=True)
     params = yaml.safe_load((copy / "params.yaml").read_text())
-    params["datasets"]["synthetic"]["synthetic"].update(images=10, images_per_object=2, backgrounds=2, workers=1)
-    params["mask_label"]["workers"] = params["augment"]["workers"] = 1
+    synthetic = dict(images=10, images_per_object=2, backgrounds=2, workers=workers)
+    params["datasets"]["synthetic"]["synthetic"].update(synthetic)
+    params["mask_label"]["workers"] = params["augment"]["workers"] = workers
     params["augment"]["copies"] = 2
     params["split"]["multi_object_scenes"] = 2
     (copy / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
@@ -118,6 +118,11 @@ def project(tmp_path) -> Path:
     run(["git", "add", "-A"], copy)
     run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "copy"], copy)
     return copy
+
+
+@pytest.fixture
+def project(tmp_path) -> Path:
+    return make_project(tmp_path / "project")
 
 
 def dvc(project: Path, *args: str) -> str:

@@ -33,6 +33,7 @@ from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, corners_from_array
 
 MASK_POLICIES = ("auto", "shipped")
+GRABCUT_SEED = 0
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,9 @@ def _grabcut(rgb: np.ndarray, labels: np.ndarray, region: np.ndarray, config: La
     foreground = np.isin(small_labels, (cv2.GC_FGD, cv2.GC_PR_FGD))
     background = np.isin(small_labels, (cv2.GC_BGD, cv2.GC_PR_BGD))
     if foreground.any() and background.any():
+        # GrabCut starts its colour models with k-means on OpenCV's random generator (per thread, and
+        # shared with whatever ran before): seeded here, the mask depends on its inputs alone.
+        cv2.setRNGSeed(GRABCUT_SEED)
         cv2.grabCut(
             small_image,
             small_labels,
