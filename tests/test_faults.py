@@ -26,6 +26,13 @@ ENV = os.environ | {
 }
 
 
+def answer_ctrl_c() -> None:
+    """In the child before it starts: Ctrl-C does what it does at a terminal. A job started in the
+    background of a non-interactive shell (a CI runner's, nohup's) inherits SIGINT ignored, and then
+    neither DVC nor the stage would ever see the interruption."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def wait_for(condition, what: str, process: subprocess.Popen, timeout: float = 180.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -76,7 +83,7 @@ def test_interrupted_repro_runs_again_cleanly(project, tmp_path):
     with (tmp_path / "interrupted.log").open("w") as log:
         interrupted = subprocess.Popen(
             command, cwd=project, env=ENV | {"MASKGD_TEST_GATE": str(gate)}, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True,
+            start_new_session=True, preexec_fn=answer_ctrl_c,
         )  # fmt: skip
         wait_for(gate.exists, "the mask_label stage to reach its gate", interrupted)
         os.killpg(interrupted.pid, signal.SIGINT)  # Ctrl-C, as a person stops it
