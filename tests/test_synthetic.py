@@ -3,21 +3,24 @@ import hashlib
 import numpy as np
 import pytest
 
+from maskgd.baselines import principal_axis_grasp
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
 from maskgd.data.synthetic import (
     MULTI_OBJECT_REGION,
     SHAPES,
     SyntheticConfig,
-    _fill,
+    fill,
     generate,
     generate_multi_object,
     make_background,
     make_object,
     read_scene_objects,
     render_scene,
+    work_area_box,
 )
-from maskgd.metrics import rectangle_match
+from maskgd.masks import mask_iou
+from maskgd.metrics import image_successes, rectangle_match
 
 from conftest import SMALL_SYNTHETIC
 from test_jacquard import fingers_on_mask
@@ -56,17 +59,62 @@ def test_grasps_are_geometrically_valid(synthetic_root):
         assert 2 <= len(sample.grasps) <= config.max_grasps
         for grasp in sample.grasps:
             assert sample.mask[int(grasp.y), int(grasp.x)], "grasp centre off the object"
-            assert grasp.w <= config.max_opening
+            assert grasp.w <= config.max_opening + 1e-3  # the cpos files keep corners to a few decimals
             assert config.jaw_size[0] <= grasp.h <= config.jaw_size[1]
         assert fingers_on_mask(sample.mask, sample.grasps) == 0.0, "a finger lands on the object"
         for negative in sample.negatives:
             assert not rectangle_match(negative, sample.grasps)
 
 
-def test_objects_recur_in_several_poses_and_shapes_vary():
-    config = SyntheticConfig(images=70)
-    shapes = {make_object(config, i).shape for i in range(config.objects)}
-    assert shapes == set(SHAPES)
+def test_objects_recur_in_several_poses_anywhere_in_the_work_area(tmp_path):
+    config = SyntheticConfig(images=44, images_per_object=4)
+    generate(tmp_path / "raw", config)
+    dataset = read_cornell(tmp_path / "raw")
+    x0, y0, x1, y1 = work_area_box(config)
+    by_object, centres = {}, []
+    for sample in dataset:
+        by_object.setdefault(sample.object_id, []).append(sample.mask)
+        ys, xs = np.nonzero(sample.mask)
+        assert xs.min() >= x0 and xs.max() <= x1 and ys.min() >= y0 and ys.max() <= y1
+        corners = np.concatenate([g.corners() for g in sample.grasps])
+        assert (corners >= [x0, y0]).all() and (corners <= [x1, y1]).all(), "a grasp leaves the work area"
+        centres.append((xs.mean(), ys.mean()))
+    assert sorted(len(poses) for poses in by_object.values()) == [4] * 11
+    for poses in by_object.values():
+        areas = [pose.sum() for pose in poses]
+        assert max(areas) < 1.6 * min(areas)  # one object, foreshortened a little, not another object
+        assert max(mask_iou(poses[0], other) for other in poses[1:]) < 0.8  # turned and moved, not copied
+    # Not only near the centre: objects reach well into the work area's corners.
+    spread = np.abs(np.array(centres) - [(x0 + x1) / 2, (y0 + y1) / 2]).max(axis=0)
+    assert (spread > 0.25 * config.work_area).all()
+
+
+def test_shapes_are_drawn_with_the_hard_ones_twice_as_often():
+    config = SyntheticConfig(images=2000, images_per_object=1)
+    drawn = [make_object(config, i).shape for i in range(len(SHAPES), config.objects)]
+    counts = {shape: drawn.count(shape) for shape in SHAPES}
+    assert set(counts) == set(SHAPES) and min(counts.values()) > 0
+    assert counts["ring"] + counts["mug"] + counts["U"] > 2.5 * (counts["box"] + counts["disc"] + counts["bar"]) / 2
+
+
+def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
+    # Grasps off the centroid or off the principal axis: with the true mask, the heuristic (in the
+    # frame's pixels, twice the views') fails most rings, mugs and U shapes; the labels themselves pass.
+    config = SyntheticConfig(images=66, images_per_object=3)
+    generate(tmp_path / "raw", config)
+    dataset = read_cornell(tmp_path / "raw")
+    truths = [s.grasps for s in dataset]
+    heuristic = image_successes([principal_axis_grasp(s.mask, 50, 24) for s in dataset], truths)
+    assert image_successes([t[0] for t in truths], truths).all()
+    assert heuristic.mean() < 0.7
+    shapes = [make_object(config, int(s.object_id)).shape for s in dataset]
+    hard = [ok for ok, shape in zip(heuristic, shapes, strict=True) if shape in ("ring", "mug", "U")]
+    assert len(hard) >= 9 and np.mean(hard) < 0.35
+    for sample, shape in zip(dataset, shapes, strict=True):
+        if shape == "mug":  # the body is wider than the gripper: no grasp is centred near its middle
+            ys, xs = np.nonzero(sample.mask)
+            middle = np.median(xs), np.median(ys)  # the body outweighs the handle
+            assert all(np.hypot(g.x - middle[0], g.y - middle[1]) > 30 for g in sample.grasps)
 
 
 def test_scene_content_is_plausible(synthetic_root):
@@ -135,7 +183,7 @@ def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(t
             for grasp in placed.grasps:
                 assert own[int(grasp.y), int(grasp.x)], "a grasp centre off its object"
                 assert fingers_on_mask(own, [grasp]) == 0.0
-                assert not (_fill([grasp.corners()]) & others).any(), "a grasp reaches a neighbour"
+                assert not (fill([grasp.corners()]) & others).any(), "a grasp reaches a neighbour"
     again = generate_multi_object(tmp_path / "again", config, scenes=6, object_ids=range(80, 100))
     assert again == summary and digest(tmp_path / "again") == digest(tmp_path / "multi")
     with pytest.raises(ValueError, match="objects_per_scene"):

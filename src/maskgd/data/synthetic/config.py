@@ -1,0 +1,61 @@
+"""What the synthetic generator draws from: its configuration, the frame, and the random streams."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+HEIGHT, WIDTH = 480, 640
+BACKGROUND_FAMILIES = ("plain", "clutter")
+
+# Random streams: one per purpose, so that changing one never shifts another.
+OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT = 0, 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class SyntheticConfig:
+    """What to generate. ``images_per_object`` poses of each object; ``max_opening`` and the jaw
+    sizes are the gripper's, in pixels; ``max_grasps`` labels per object at most (20, Jacquard's
+    density: with Cornell's 5 to 10, good grasps between two labels along a bar fail the metric);
+    ``work_area``: the side of the centred square that every object and its grasps stay inside
+    (where the camera's crop looks); ``object_scale``: the range of object sizes."""
+
+    images: int = 500
+    seed: int = 0
+    background: str = "plain"
+    images_per_object: int = 5
+    backgrounds: int = 8
+    max_opening: float = 110.0
+    jaw_size: tuple[float, float] = (18.0, 32.0)
+    finger_margin: float = 6.0
+    max_grasps: int = 20
+    max_negatives: int = 4
+    work_area: int = 300
+    object_scale: tuple[float, float] = (0.7, 1.35)
+    depth_format: str = "tiff"
+    first_image_id: int = 100
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        if self.background not in BACKGROUND_FAMILIES:
+            raise ValueError(f"background must be one of {BACKGROUND_FAMILIES}, got {self.background!r}")
+        if self.depth_format not in ("tiff", "pcd"):
+            raise ValueError(f"depth_format must be 'tiff' or 'pcd', got {self.depth_format!r}")
+        if self.images < 1 or self.images_per_object < 1:
+            raise ValueError("images and images_per_object must be positive")
+        if self.first_image_id + self.images > 10_000:
+            raise ValueError("Cornell ids have four digits: first_image_id + images must stay below 10000")
+        if not 0 < self.work_area <= min(HEIGHT, WIDTH):
+            raise ValueError(f"work_area must lie in 1..{min(HEIGHT, WIDTH)}, got {self.work_area}")
+        if not 0 < self.object_scale[0] <= self.object_scale[1]:
+            raise ValueError(f"object_scale must be an increasing positive range, got {self.object_scale}")
+
+    @property
+    def objects(self) -> int:
+        return -(-self.images // self.images_per_object)
+
+
+def stream(config: SyntheticConfig, purpose: int, *keys: int) -> np.random.Generator:
+    """The generator of one purpose and item: seeded by ``(seed, purpose, *keys)``."""
+    return np.random.default_rng([config.seed, purpose, *keys])

@@ -1,0 +1,349 @@
+"""Scenes of the synthetic dataset, written in the real Cornell layout, so that the real reader is
+what runs.
+
+Each scene is one object on a table inside the work area, seen from above at 640x480; each object
+appears in several images in different poses (turned, moved anywhere in the work area, a little
+foreshortened), so an object-wise split means something. The object, its pose and its grasps are
+drawn from random streams that do not depend on the background family, so the same seed rendered on
+the other family gives the same scenes on a new background: the background-shift test set.
+
+Same seed, same bytes: every image draws from its own ``numpy`` generator seeded by
+``(seed, stream, index)``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from maskgd.data.cornell import image_folder, write_point_cloud, write_rectangles
+from maskgd.data.images import write_depth, write_mask, write_rgb
+from maskgd.data.synthetic.backgrounds import make_background
+from maskgd.data.synthetic.config import (
+    BACKGROUND_FAMILIES,
+    HEIGHT,
+    LIGHTING,
+    MULTI_OBJECT,
+    SCENE,
+    WIDTH,
+    SyntheticConfig,
+    stream,
+)
+from maskgd.data.synthetic.drawing import COLS, ROWS, fill, place, smooth_noise
+from maskgd.data.synthetic.labels import find_grasps
+from maskgd.data.synthetic.objects import ObjectSpec, make_object, texture
+from maskgd.grasp import Grasp
+
+_TABLE_DEPTH_M = 0.70 + 0.00006 * (ROWS - HEIGHT / 2) + 0.00002 * (COLS - WIDTH / 2)
+# How far a grasp rectangle may reach beyond its object: the fingers' margin and half the widest jaw.
+_GRASP_REACH = 22.0
+
+
+@dataclass(frozen=True)
+class Scene:
+    image_id: int
+    object_id: int
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    background_id: int
+    grasps: list[Grasp]
+    negatives: list[Grasp]
+
+
+def work_area_box(config: SyntheticConfig) -> tuple[float, float, float, float]:
+    """``(x0, y0, x1, y1)`` of the centred square the objects and their grasps stay inside."""
+    half = config.work_area / 2
+    return WIDTH / 2 - half, HEIGHT / 2 - half, WIDTH / 2 + half, HEIGHT / 2 + half
+
+
+def _pose(obj: ObjectSpec, config: SyntheticConfig, rng: np.random.Generator) -> list[np.ndarray] | None:
+    """The object turned, a little foreshortened, and moved anywhere its grasps stay in the work area
+    (None when this turn does not fit)."""
+    parts = place(obj.parts, rng.uniform(0, 360), np.zeros(2), rng.uniform(0.9, 1.1), rng.uniform(-0.0012, 0.0012, 2))
+    points = np.concatenate(parts)
+    x0, y0, x1, y1 = work_area_box(config)
+    low = np.array([x0, y0]) + _GRASP_REACH - points.min(axis=0)
+    high = np.array([x1, y1]) - _GRASP_REACH - points.max(axis=0)
+    if (low > high).any():
+        return None
+    centre = rng.uniform(low, high)
+    return [part + centre for part in parts]
+
+
+def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np.ndarray, list[np.ndarray]]]) -> Scene:
+    """Scene ``index``: its object, pose and grasps come from streams independent of the family."""
+    rng = stream(config, SCENE, index)
+    obj = make_object(config, index % config.objects)
+    x0, y0, x1, y1 = work_area_box(config)
+    for _attempt in range(40):
+        parts = _pose(obj, config, rng)
+        if parts is None:
+            continue
+        grasps, negatives = find_grasps(parts, config, rng)
+        inside = [((g.corners() >= [x0, y0]) & (g.corners() <= [x1, y1])).all() for g in grasps]
+        grasps = [g for g, keep in zip(grasps, inside, strict=True) if keep]
+        if len(grasps) >= 2:
+            break
+    else:
+        raise RuntimeError(f"scene {index}: no pose of object {obj.object_id} ({obj.shape}) gave two grasps")
+    background_id = int(rng.integers(config.backgrounds))
+    rgb, depth, instances = _paint(config, index, [(obj, parts)], backgrounds[background_id], rng)
+    return Scene(
+        image_id=config.first_image_id + index,
+        object_id=obj.object_id,
+        rgb=rgb,
+        depth=depth,
+        mask=instances > 0,
+        background_id=background_id,
+        grasps=grasps,
+        negatives=negatives,
+    )
+
+
+def _paint(
+    config: SyntheticConfig,
+    index: int,
+    placed: list[tuple[ObjectSpec, list[np.ndarray]]],
+    background: tuple[np.ndarray, list[np.ndarray]],
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RGB, depth and instance labels (1, 2, ... in ``placed`` order) of objects on a table; the
+    family-specific lighting draws from its own stream, so the scene's stream stays the same."""
+    instances = np.zeros((HEIGHT, WIDTH), dtype=np.uint8)
+    surfaces = []
+    for number, (obj, parts) in enumerate(placed, 1):
+        mask = fill(parts) & (instances == 0)
+        instances[mask] = number
+        ys, xs = np.nonzero(mask)
+        window = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+        surface = texture(obj.texture, obj.colour, obj.second_colour, rng, window)
+        surface *= (0.9 + 0.2 * smooth_noise(rng, 3))[window][..., None]
+        surfaces.append((window, mask, surface))
+
+    lighting = stream(config, LIGHTING, BACKGROUND_FAMILIES.index(config.background), index)
+    table, distractors = background
+    scene = table.astype(np.float32)
+    if config.background == "clutter":
+        shift = lighting.uniform([6, 4], [16, 12])
+        shadow = fill([part + shift for _, parts in placed for part in parts])
+        shadow = cv2.GaussianBlur(shadow.astype(np.float32), (0, 0), 4)
+        scene *= 1 - lighting.uniform(0.25, 0.45) * shadow[..., None]
+    for window, mask, surface in surfaces:
+        scene[window][mask[window]] = surface[mask[window]]
+    scene = scene * lighting.uniform(0.9, 1.08) + 3 * lighting.standard_normal(scene.shape, dtype=np.float32)
+    rgb = cv2.GaussianBlur(scene.clip(0, 255).astype(np.uint8), (3, 3), 0.6)
+
+    depth = _TABLE_DEPTH_M.copy()
+    for part in distractors:
+        depth[fill([part])] -= 0.01
+    for number, (obj, _) in enumerate(placed, 1):
+        depth[instances == number] -= obj.height_m
+    depth += 0.0008 * rng.standard_normal(depth.shape, dtype=np.float32)
+    depth = (np.round(depth * 1000) / 1000).astype(np.float32)  # a sensor's millimetre steps
+    return rgb, depth, instances
+
+
+# Where multi-object scenes put their objects: inside the default 320-pixel centre crop, with a margin.
+MULTI_OBJECT_REGION = (170, 90, 470, 390)  # x0, y0, x1, y1
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """An object of a multi-object scene: its id, its label in the instance image, its grasps."""
+
+    object_id: int
+    instance: int
+    grasps: list[Grasp]
+
+
+@dataclass(frozen=True)
+class MultiObjectScene:
+    image_id: int
+    rgb: np.ndarray
+    depth: np.ndarray
+    instances: np.ndarray
+    background_id: int
+    objects: list[PlacedObject]
+
+
+def render_multi_object_scene(
+    config: SyntheticConfig,
+    index: int,
+    object_ids: Sequence[int],
+    backgrounds: list[tuple[np.ndarray, list[np.ndarray]]],
+) -> MultiObjectScene:
+    """Scene ``index`` with the objects ``object_ids`` side by side (touching allowed, overlapping
+    not) in :data:`MULTI_OBJECT_REGION`. An object's grasps are its own grasps that keep clear of
+    the other objects (a finger landing on a neighbour is no grasp); an object with no room left, or
+    no such grasp, is left out."""
+    rng = stream(config, MULTI_OBJECT, index)
+    x0, y0, x1, y1 = MULTI_OBJECT_REGION
+    region = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    region[y0:y1, x0:x1] = True
+    occupied = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    placed = []
+    for object_id in object_ids:
+        obj = make_object(config, object_id)
+        for _attempt in range(40):
+            parts = place(obj.parts, rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(0.9, 1.1))
+            mask = fill(parts)
+            if not (mask & ~region).any() and not (mask & occupied).any():
+                occupied |= mask
+                placed.append((obj, parts, mask))
+                break
+    kept = []
+    for obj, parts, mask in placed:
+        others = occupied & ~mask
+        grasps = [g for g in find_grasps(parts, config, rng)[0] if not (fill([g.corners()]) & others).any()]
+        if grasps:
+            kept.append((obj, parts, grasps))
+    background_id = int(rng.integers(config.backgrounds))
+    rgb, depth, instances = _paint(config, index, [(o, p) for o, p, _ in kept], backgrounds[background_id], rng)
+    objects = [PlacedObject(o.object_id, number, g) for number, (o, _, g) in enumerate(kept, 1)]
+    return MultiObjectScene(config.first_image_id + index, rgb, depth, instances, background_id, objects)
+
+
+def generate_multi_object(
+    out_dir: Path,
+    config: SyntheticConfig,
+    scenes: int,
+    object_ids: Sequence[int],
+    objects_per_scene: tuple[int, int] = (2, 5),
+) -> dict:
+    """Write ``scenes`` multi-object scenes of objects drawn from ``object_ids`` in the Cornell
+    layout (``cpos`` holds every object's grasps, ``mask`` their union), plus per scene
+    ``pcdXXXXinstances.png`` (object ``k`` has grey value ``k``) and ``pcdXXXXobjects.json`` (each
+    object's id, instance and grasps): a test set for choosing the target among several objects."""
+    out_dir = Path(out_dir)
+    _require_empty(out_dir)
+    low, high = objects_per_scene
+    if not 1 <= low <= high or high > len(object_ids):
+        raise ValueError(f"objects_per_scene {objects_per_scene}: needs 1 <= low <= high <= {len(object_ids)} objects")
+    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
+    for background_id, (table, _) in enumerate(backgrounds):
+        write_rgb(out_dir / _background_name(background_id), table)
+    mapping, targets = [], 0
+    for index in range(scenes):
+        pick = stream(config, MULTI_OBJECT, index, 1)
+        chosen = pick.choice(np.asarray(object_ids), int(pick.integers(low, high + 1)), replace=False)
+        scene = render_multi_object_scene(config, index, [int(i) for i in chosen], backgrounds)
+        grasps = [g for o in scene.objects for g in o.grasps]
+        folder, stem = _write_frame(
+            out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.instances > 0, grasps, []
+        )
+        cv2.imwrite(str(folder / f"{stem}instances.png"), scene.instances)
+        (folder / f"{stem}objects.json").write_text(
+            json.dumps([{**asdict(o), "grasps": [list(g.as_tuple()) for g in o.grasps]} for o in scene.objects])
+        )
+        mapping.append(f"{stem}r.png {_background_name(scene.background_id)}\n")
+        targets += len(scene.objects)
+    (out_dir / "backgroundMapping.txt").write_text("".join(mapping))
+    return {"scenes": scenes, "objects": targets}
+
+
+def read_scene_objects(rgb_path: Path) -> tuple[np.ndarray, list[PlacedObject]]:
+    """The instance image and objects of a multi-object scene, from beside its ``pcdXXXXr.png``."""
+    rgb_path = Path(rgb_path)
+    stem = rgb_path.name.removesuffix("r.png")
+    instances = cv2.imread(str(rgb_path.with_name(f"{stem}instances.png")), cv2.IMREAD_UNCHANGED)
+    if instances is None:
+        raise FileNotFoundError(f"{rgb_path.with_name(stem + 'instances.png')}: no instance image for this scene")
+    rows = json.loads(rgb_path.with_name(f"{stem}objects.json").read_text())
+    objects = [
+        PlacedObject(row["object_id"], row["instance"], [Grasp(*grasp) for grasp in row["grasps"]]) for row in rows
+    ]
+    return instances, objects
+
+
+def _write_frame(
+    out_dir: Path,
+    config: SyntheticConfig,
+    image_id: int,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    grasps: list[Grasp],
+    negatives: list[Grasp],
+) -> tuple[Path, str]:
+    """One frame's Cornell files; returns its folder and file stem (``pcdXXXX``)."""
+    folder = out_dir / image_folder(image_id)
+    stem = f"pcd{image_id:04d}"
+    write_rgb(folder / f"{stem}r.png", rgb)
+    write_mask(folder / f"{stem}mask.png", mask)
+    write_rectangles(folder / f"{stem}cpos.txt", grasps)
+    write_rectangles(folder / f"{stem}cneg.txt", negatives)
+    if config.depth_format == "tiff":
+        write_depth(folder / f"{stem}d.tiff", depth)
+    else:
+        write_point_cloud(folder / f"{stem}.txt", depth)
+    return folder, stem
+
+
+def _require_empty(out_dir: Path) -> None:
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise FileExistsError(f"{out_dir}: not empty; generate into a new folder")
+
+
+def _background_name(background_id: int) -> str:
+    return f"pcdb_{background_id + 1:04d}.png"
+
+
+def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: list[int]) -> list[tuple[int, int, int, int, int]]:
+    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
+    rows = []
+    for index in indices:
+        scene = render_scene(config, index, backgrounds)
+        _write_frame(out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.mask, scene.grasps, scene.negatives)
+        rows.append((scene.image_id, scene.object_id, scene.background_id, len(scene.grasps), len(scene.negatives)))
+    return rows
+
+
+def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | None = None) -> dict:
+    """Write the dataset under ``out_dir`` (which must not hold an earlier one) and return counts.
+
+    ``indices`` renders only those scenes (scene ``i`` is image id ``first_image_id + i``): with the
+    other background family, that is how the background-shift test set is made.
+    """
+    out_dir = Path(out_dir)
+    _require_empty(out_dir)
+    scenes = sorted(indices) if indices is not None else list(range(config.images))
+    if any(not 0 <= i < config.images for i in scenes):
+        raise ValueError(f"scene indices must lie in 0..{config.images - 1}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for background_id in range(config.backgrounds):
+        write_rgb(out_dir / _background_name(background_id), make_background(config, background_id)[0])
+
+    workers = max(1, min(config.workers, len(scenes)))
+    chunks = [scenes[start::workers] for start in range(workers)]
+    if workers == 1:
+        results = [_generate_chunk(out_dir, config, chunk) for chunk in chunks]
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            results = list(pool.map(_generate_chunk, [out_dir] * len(chunks), [config] * len(chunks), chunks))
+    rows = sorted(row for chunk in results for row in chunk)
+
+    (out_dir / "backgroundMapping.txt").write_text(
+        "".join(
+            f"pcd{image_id:04d}r.png {_background_name(background_id)}\n" for image_id, _, background_id, _, _ in rows
+        )
+    )
+    shapes = {object_id: make_object(config, object_id).shape for object_id in {row[1] for row in rows}}
+    (out_dir / "z.txt").write_text(
+        "".join(f"{image_id:04d} {object_id} synthetic_{shapes[object_id]}\n" for image_id, object_id, _, _, _ in rows)
+    )
+    summary = {
+        "images": len(rows),
+        "objects": len({row[1] for row in rows}),
+        "positive_rectangles": sum(row[3] for row in rows),
+        "negative_rectangles": sum(row[4] for row in rows),
+        "config": {key: value for key, value in asdict(config).items() if key != "workers"},
+    }
+    (out_dir / "synthetic.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
