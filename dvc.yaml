@@ -146,6 +146,7 @@ stages:
     deps:
       - pipelines/evaluate.py
       - src/maskgd/evaluation.py
+      - src/maskgd/baselines.py
       - src/maskgd/metrics.py
       - src/maskgd/registry.py
       - src/maskgd/pipeline.py
@@ -160,6 +161,7 @@ stages:
     params:
       - evaluate
       - split
+      - train_grasp.model.detections_per_img
     outs:
       - reports/overlays
       - plots/accuracy_vs_jaccard_threshold.csv:

@@ -135,3 +135,7 @@ train_grasp:
 evaluate:
   overlays: 4          # best and worst test images drawn, per test
   latency_images: 30   # images timed at batch 1, after a warm-up
+  seed: 0              # of the bootstrap intervals (over test images)
+  heuristic:           # the principal-axis baseline's fixed rectangle, in view pixels
+    opening: 25
+    jaw: 12

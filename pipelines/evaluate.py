@@ -1,7 +1,10 @@
 """Stage evaluate: the paper's tables on the test parts, DVC metrics and plots, and promotion.
 
-Rows: Mask-GD with the segmenter's masks, Mask-GD with the true masks (the upper bound), and the
-whole-image detector; on the image-wise and object-wise tests, and on the background-shift set.
+Rows: Mask-GD with the segmenter's masks, Mask-GD with the true masks (the upper bound), the
+whole-image detector, and the principal-axis heuristic on the predicted and on the true masks; on the
+image-wise and object-wise tests, pooled, and on the background-shift set; each with its bootstrap
+interval and stricter readings of the metric. Multi-object scenes compare Mask-GD with the
+whole-image detector told the target too.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from pathlib import Path
 import mlflow
 import numpy as np
 
+from maskgd.baselines import principal_axis_grasp
 from maskgd.data.images import read_mask, read_rgb, write_rgb
 from maskgd.data.prepared import read_index
 from maskgd.evaluation import (
@@ -19,12 +23,13 @@ from maskgd.evaluation import (
     measure_latency,
     ranked_examples,
     render_report,
+    score_methods,
+    summarise,
     target_successes,
     threshold_sweeps,
     top1_predictions,
 )
 from maskgd.masks import mask_iou, whiten
-from maskgd.metrics import top1_accuracy
 from maskgd.overlays import draw_grasps, mask_overlay
 from maskgd.pipeline import Pipeline, WholeView
 from maskgd.registry import record_and_promote
@@ -72,24 +77,31 @@ def main() -> None:
     segmenter, maskgd = deployable.segmenter, deployable.detector
     whole = load_trained(GraspLitModule, Path("models/grasp_whole_image")).model
 
+    heuristic, seed = stage["heuristic"], stage["seed"]
+
+    def predict_all(data: dict) -> dict[str, list]:
+        return {
+            "maskgd": top1_predictions(maskgd, data["whitened"], bins),
+            "maskgd_gt_mask": top1_predictions(maskgd, data["true_whitened"], bins),
+            "whole_image": top1_predictions(whole, data["images"], bins),
+            "heuristic": [principal_axis_grasp(m, **heuristic) for m in data["predicted_masks"]],
+            "heuristic_gt_mask": [principal_axis_grasp(m, **heuristic) for m in data["true_masks"]],
+        }
+
     metrics: dict = {}
-    pooled = {"maskgd": [], "whole_image": [], "truths": []}
+    pooled: dict[str, list] = {}
+    pooled_truths: list = []
     ious, examples, sweeps, confusion = [], {}, {}, []
     parts = [p for p in ("image_wise", "object_wise") if (prepared / f"test_{p}" / "index.json").exists()]
     for kind in parts:
         data = load_part(prepared, segmented, f"test_{kind}")
         if kind == parts[0]:
             latency_images = data["images"][: stage["latency_images"]]  # timed below, once accuracy is done
-        predictions = {
-            "maskgd": top1_predictions(maskgd, data["whitened"], bins),
-            "maskgd_gt_mask": top1_predictions(maskgd, data["true_whitened"], bins),
-            "whole_image": top1_predictions(whole, data["images"], bins),
-        }
-        metrics[kind] = {key: round(top1_accuracy(p, data["truths"]).accuracy, 4) for key, p in predictions.items()}
-        metrics[kind]["images"] = len(data["truths"])
-        pooled["maskgd"] += predictions["maskgd"]
-        pooled["whole_image"] += predictions["whole_image"]
-        pooled["truths"] += data["truths"]
+        predictions = predict_all(data)
+        metrics[kind] = score_methods(predictions, data["truths"], seed)
+        for key, values in predictions.items():
+            pooled.setdefault(key, []).extend(values)
+        pooled_truths += data["truths"]
         ious += [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
         sweeps[kind] = {key: threshold_sweeps(predictions[key], data["truths"]) for key in ("maskgd", "whole_image")}
         confusion += angle_confusion(predictions["maskgd"], data["truths"], bins)
@@ -104,36 +116,28 @@ def main() -> None:
                 )
                 examples[f"{kind}_{label}_{rank}_{data['records'][i].key}.png"] = picture
     metrics["segmentation_iou"] = round(float(np.mean(ious)), 4)
-    metrics["pooled_test"] = {
-        key: round(top1_accuracy(pooled[key], pooled["truths"]).accuracy, 4) for key in ("maskgd", "whole_image")
-    }
+    metrics["pooled_test"] = score_methods(pooled, pooled_truths, seed)
 
     if (prepared / "background_shift" / "index.json").exists():
         data = load_part(prepared, segmented, "background_shift")
-        metrics["background_shift"] = {
-            "maskgd": round(
-                top1_accuracy(top1_predictions(maskgd, data["whitened"], bins), data["truths"]).accuracy, 4
-            ),
-            "whole_image": round(
-                top1_accuracy(top1_predictions(whole, data["images"], bins), data["truths"]).accuracy, 4
-            ),
-            "images": len(data["truths"]),
-        }
+        metrics["background_shift"] = score_methods(predict_all(data), data["truths"], seed)
         metrics["segmentation_iou_background_shift"] = round(
             float(np.mean([mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)])),
             4,
         )
 
-    # The deployable pipeline on multi-object frames, each object the target in turn; the whole-image
-    # detector cannot be told which object is meant.
+    # The deployable pipeline on multi-object frames, each object the target in turn, beside the
+    # whole-image detector told the target too: its best detection centred on the named object.
     multi_dir = Path("data/splits") / name / "multi_object"
     if multi_dir.exists():
         baseline = Pipeline(WholeView(), whole, deployable.view, bins)
+        detections = params["train_grasp"]["model"]["detections_per_img"]
         results = {
-            key: target_successes(p, multi_dir) for key, p in (("maskgd", deployable), ("whole_image", baseline))
+            "maskgd": target_successes(deployable, multi_dir),
+            "whole_image": target_successes(baseline, multi_dir),
+            "whole_image_on_target": target_successes(baseline, multi_dir, on_target=True, top_k=detections),
         }
-        metrics["multi_object"] = {key: round(float(np.mean(v)), 4) for key, v in results.items()}
-        metrics["multi_object"]["targets"] = len(results["maskgd"])
+        metrics["multi_object"] = summarise(results, seed) | {"targets": len(results["maskgd"])}
 
     latency = measure_latency(segmenter, maskgd, latency_images)
     metrics["latency_ms"] = {"segment": round(latency.segment_ms, 1), "detect": round(latency.detect_ms, 1)}

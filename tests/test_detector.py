@@ -26,9 +26,17 @@ def test_every_depth_builds_and_detects(depth):
     assert model.roi_heads.box_predictor.cls_score.out_features == 20  # 19 angle classes + background
     assert model.roi_heads.box_predictor.bbox_pred.out_features == 80  # class-specific boxes
     with torch.no_grad():
+        # Heads that keep the anchors' boxes and always say angle class 5: every proposal becomes a
+        # detection (random deep features would otherwise throw the boxes out of the image), and each
+        # must carry that label.
+        predictor = model.roi_heads.box_predictor
+        for layer in (model.rpn.head.bbox_pred, predictor.cls_score, predictor.bbox_pred):
+            layer.weight.zero_()
+            layer.bias.zero_()
+        predictor.cls_score.bias[5] = 10.0
         (detection,) = model([torch.rand(3, 64, 64)])
     assert set(detection) == {"boxes", "labels", "scores"}
-    assert (detection["labels"] >= 1).all()
+    assert len(detection["labels"]) > 0 and (detection["labels"] == 5).all()
 
 
 def test_detection_targets_decode_back_to_the_grasps(prepared_root):

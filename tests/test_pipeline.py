@@ -10,8 +10,16 @@ from pathlib import Path
 
 import yaml
 
+from maskgd.baselines import principal_axis_grasp
+from maskgd.data.images import read_mask, read_rgb
+from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import SyntheticConfig, generate
+from maskgd.evaluation import top1_predictions
+from maskgd.masks import whiten
+from maskgd.metrics import top1_accuracy
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, use_store
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
 
 from conftest import JACQUARD_SAMPLES, TINY_TRAINING, dvc, run, set_param
 
@@ -46,13 +54,28 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qam", "tiny training"], project)
     dvc(project, "repro", "evaluate")
     metrics = json.loads((project / "metrics/evaluate.json").read_text())
-    for kind in ("image_wise", "object_wise"):
-        assert set(metrics[kind]) == {"maskgd", "maskgd_gt_mask", "whole_image", "images"}
-        assert all(0 <= metrics[kind][key] <= 1 for key in ("maskgd", "maskgd_gt_mask", "whole_image"))
-    assert set(metrics["background_shift"]) == {"maskgd", "whole_image", "images"}
-    assert (
-        set(metrics["multi_object"]) == {"maskgd", "whole_image", "targets"} and metrics["multi_object"]["targets"] >= 4
-    )
+    methods = {"maskgd", "maskgd_gt_mask", "whole_image", "heuristic", "heuristic_gt_mask"}
+    for kind in ("image_wise", "object_wise", "pooled_test", "background_shift"):
+        assert set(metrics[kind]) == methods | {"ci95", "strict", "images"}
+        for method in methods:
+            low, high = metrics[kind]["ci95"][method]
+            assert low <= metrics[kind][method] <= high
+    # The rows are the test part's, scored by the metric: recomputed here from the prepared views and
+    # the trained checkpoint, they must agree exactly.
+    part = project / "data/prepared/synthetic/test_image_wise"
+    records = read_index(part)
+    truths = [r.grasp_list for r in records]
+    images = [read_rgb(part / "images" / f"{r.key}.png") for r in records]
+    masks = [read_mask(part / "masks" / f"{r.key}.png") for r in records]
+    heuristic = [principal_axis_grasp(m, 25, 12) for m in masks]
+    assert metrics["image_wise"]["heuristic_gt_mask"] == round(top1_accuracy(heuristic, truths).accuracy, 4)
+    detector = load_trained(GraspLitModule, project / "models/grasp").model
+    whitened = [whiten(i, m) for i, m in zip(images, masks, strict=True)]
+    predicted = top1_predictions(detector, whitened, bins=19)
+    assert metrics["image_wise"]["maskgd_gt_mask"] == round(top1_accuracy(predicted, truths).accuracy, 4)
+    assert metrics["image_wise"]["images"] == len(records) > 0
+    multi = metrics["multi_object"]
+    assert set(multi) == {"maskgd", "whole_image", "whole_image_on_target", "ci95", "targets"} and multi["targets"] >= 4
     assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
     assert "Table III" in (project / "reports/evaluation.md").read_text()
     assert list((project / "reports/overlays").glob("*.png"))

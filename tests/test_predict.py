@@ -24,8 +24,7 @@ from maskgd import Pipeline
 from maskgd.augment import ViewConfig, view_image
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
-from maskgd.data.images import write_depth
-from maskgd.evaluation import to_tensor
+from maskgd.data.images import to_tensor, write_depth
 from maskgd.masks import whiten
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
@@ -239,7 +238,11 @@ def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthe
     expected = Pipeline.load(bundle).predict(rgb, target="largest").to_dict()
 
     port = free_port()
-    env = os.environ | {"MLFLOW_TRACKING_URI": client.tracking_uri, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    env = os.environ | {
+        "MLFLOW_TRACKING_URI": client.tracking_uri,
+        "MLFLOW_DISABLE_TELEMETRY": "true",
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",  # the server runs uvicorn
+    }
     mlflow_cli = [sys.executable, "-m", "mlflow", "models", "serve", "-m", "models:/maskgd@champion"]
     log = (tmp_path / "serve.log").open("w")
     server = subprocess.Popen(

@@ -71,19 +71,33 @@ def test_concurrent_promotions_leave_one_champion(registry):
 
 
 def test_report_renders_like_the_paper_tables():
+    def block(**accuracies):
+        return accuracies | {
+            "ci95": {k: [v - 0.05, min(v + 0.03, 1.0)] for k, v in accuracies.items()},
+            "strict": {"angle15": {k: v - 0.1 for k, v in accuracies.items()}, "jaccard40": {"maskgd": 0.5}},
+            "images": 80,
+        }
+
+    methods = dict(maskgd=0.95, maskgd_gt_mask=0.97, whole_image=0.9, heuristic=0.4, heuristic_gt_mask=0.45)
     metrics = {
-        "image_wise": {"maskgd": 0.95, "maskgd_gt_mask": 0.97, "whole_image": 0.9},
-        "object_wise": {"maskgd": 0.93, "maskgd_gt_mask": 0.96, "whole_image": 0.88},
-        "pooled_test": {"maskgd": 0.94, "whole_image": 0.89},
-        "background_shift": {"maskgd": 0.91, "whole_image": 0.7},
+        "image_wise": block(**methods),
+        "object_wise": block(**methods),
+        "pooled_test": block(**methods),
+        "background_shift": block(maskgd=0.91, maskgd_gt_mask=0.96, whole_image=0.7, heuristic=0.3),
+        "multi_object": {"maskgd": 0.8, "whole_image": 0.3, "whole_image_on_target": 0.6, "targets": 90},
         "segmentation_iou": 0.96,
         "fps": 12.5,
         "latency_ms": {"segment": 15.0, "detect": 65.0},
     }
     report = render_report(metrics, "synthetic", "rgb")
-    assert "| **ours: Mask-GD (predicted masks)** | 95.0 | 93.0 | 12.5 (CPU) |" in report
-    assert "| ours: whole-image detector | 89.0 | 70.0 | 19.0 |" in report
+    assert "| **ours: Mask-GD (predicted masks)** | 95.0 (90.0-98.0) | 95.0 (90.0-98.0) | 12.5 (CPU) |" in report
+    assert "| baseline: principal-axis heuristic (true masks) | 45.0 (40.0-48.0) | 45.0 (40.0-48.0) | - |" in report
+    # Table III: pooled tests, after the shift, the drop.
+    assert "| ours: whole-image detector | 90.0 (85.0-93.0) | 70.0 (65.0-73.0) | 20.0 |" in report
+    assert "| ours: Mask-GD with true masks (upper bound) | 97.0 (92.0-100.0) | 96.0 (91.0-99.0) | 1.0 |" in report
+    assert "| **ours: Mask-GD (predicted masks)** | 95.0 | 85.0 | 50.0 | 95.0 | 85.0 | 50.0 |" in report
     assert "| paper: Seg + Grasp | 97.1 | 96.8 | 0.3 |" in report
+    assert "told the target (its best detection centred on the object) | 60.0 |" in report
     assert "Table II" in report and "96.4" in report
 
 

@@ -17,11 +17,11 @@ import numpy as np
 import torch
 
 from maskgd.data.cornell import read_cornell
-from maskgd.data.images import read_rgb
+from maskgd.data.images import read_rgb, to_tensor
 from maskgd.data.synthetic import read_scene_objects
 from maskgd.grasp import Grasp, angle_difference, as_array, encode_angle
 from maskgd.masks import whiten
-from maskgd.metrics import jaccard_matrix, rectangle_match, top1_accuracy
+from maskgd.metrics import bootstrap_interval, image_successes, jaccard_matrix, rectangle_match, top1_accuracy
 from maskgd.models.detector import top1
 from maskgd.models.segmenter import Segmenter
 
@@ -40,8 +40,32 @@ PAPER = {
 }
 
 
-def to_tensor(image: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float() / 255.0
+# Stricter readings of the metric, beside the standard one (angle < 30, Jaccard > 0.25).
+STRICT = {"angle15": {"max_angle": 15.0}, "jaccard40": {"min_jaccard": 0.40}}
+
+
+def summarise(successes: dict[str, Sequence[bool]], seed: int = 0) -> dict:
+    """Accuracy and seeded bootstrap 95% interval of each method's successes (over images, or
+    targets), in one block of ``metrics/evaluate.json``."""
+    block: dict = {method: round(float(np.mean(s)) if len(s) else 0.0, 4) for method, s in successes.items()}
+    block["ci95"] = {method: [round(v, 4) for v in bootstrap_interval(s, seed=seed)] for method, s in successes.items()}
+    return block
+
+
+def score_methods(
+    predictions: dict[str, Sequence[Grasp | None]], truths: Sequence[Sequence[Grasp]], seed: int = 0
+) -> dict:
+    """Each method's top-1 accuracy under the standard metric, with its interval, and under the
+    stricter readings; ``images``: how many were scored."""
+    block = summarise({method: image_successes(p, truths) for method, p in predictions.items()}, seed)
+    block["strict"] = {
+        name: {
+            method: round(float(np.mean(image_successes(p, truths, **limits))), 4) for method, p in predictions.items()
+        }
+        for name, limits in STRICT.items()
+    }
+    block["images"] = len(truths)
+    return block
 
 
 @torch.no_grad()
@@ -110,16 +134,30 @@ def target_pixel(mask: np.ndarray) -> tuple[float, float]:
     return float(x), float(y)
 
 
-def target_successes(pipeline: Pipeline, scenes_dir: Path) -> list[bool]:
+def target_successes(pipeline: Pipeline, scenes_dir: Path, on_target: bool = False, top_k: int = 10) -> list[bool]:
     """Multi-object scenes (:func:`maskgd.data.synthetic.generate_multi_object`), each object the
     target in turn, named by a pixel on it: whether the pipeline's top-1 grasp for it matches one of
-    that object's own grasps (a good grasp on a neighbour is a failure)."""
+    that object's own grasps (a good grasp on a neighbour is a failure).
+
+    ``on_target``: the top-1 among the pipeline's grasps whose centre lies on the named object (how
+    a whole-image detector, which finds no objects, is told the target), from its ``top_k`` best."""
     successes = []
     for entry in read_cornell(scenes_dir).entries:
         rgb = read_rgb(entry.rgb_path)
         instances, objects = read_scene_objects(entry.rgb_path)
         for placed in objects:
-            best = pipeline.predict(rgb, target=target_pixel(instances == placed.instance), top_k=1).best
+            own = instances == placed.instance
+            if on_target:
+                prediction = pipeline.predict(rgb, target="all", top_k=top_k)
+                on_object = [
+                    g
+                    for o in prediction.objects
+                    for g in o.grasps
+                    if own[int(np.clip(g.grasp.y, 0, own.shape[0] - 1)), int(np.clip(g.grasp.x, 0, own.shape[1] - 1))]
+                ]
+                best = max(on_object, key=lambda g: g.score, default=None)
+            else:
+                best = pipeline.predict(rgb, target=target_pixel(own), top_k=1).best
             successes.append(best is not None and rectangle_match(best.grasp, placed.grasps))
     return successes
 
@@ -162,29 +200,69 @@ def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.1f}"
 
 
+def _with_interval(block: dict, method: str) -> str:
+    """``96.3 (92.5-98.8)``: the accuracy and its 95% interval, or ``-``."""
+    if method not in block:
+        return "-"
+    interval = block.get("ci95", {}).get(method)
+    return _pct(block[method]) + (f" ({_pct(interval[0])}-{_pct(interval[1])})" if interval else "")
+
+
+# The rows of our tables: (key in a test's block, label).
+METHODS = (
+    ("maskgd", "**ours: Mask-GD (predicted masks)**"),
+    ("maskgd_gt_mask", "ours: Mask-GD with true masks (upper bound)"),
+    ("whole_image", "ours: whole-image detector"),
+    ("heuristic", "baseline: principal-axis heuristic (predicted masks)"),
+    ("heuristic_gt_mask", "baseline: principal-axis heuristic (true masks)"),
+)
+
+
 def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
-    """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours."""
-    iw, ow, shift = metrics.get("image_wise", {}), metrics.get("object_wise", {}), metrics.get("background_shift", {})
+    """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours and
+    every accuracy of ours with its bootstrap 95% interval."""
+    iw, ow = metrics.get("image_wise", {}), metrics.get("object_wise", {})
     paper_iw, paper_ow = PAPER["cornell"]["image_wise"], PAPER["cornell"]["object_wise"]
+    fps = f"{metrics.get('fps', 0):.1f} (CPU)"
     lines = [
         f"# Evaluation on `{dataset}` ({input_kind.upper()} input)",
         "",
-        "Top-1 rectangle metric (angle within 30 degrees, Jaccard above 0.25), accuracy in %. The paper's figures",
-        "are for the real Cornell and Jacquard datasets on a GPU; ours are for the data and profile named above.",
+        "Top-1 rectangle metric (angle within 30 degrees, Jaccard above 0.25), accuracy in %, with the seeded",
+        "bootstrap 95% interval over test images in brackets. The paper's figures are for the real Cornell and",
+        "Jacquard datasets on a GPU; ours are for the data and profile named above. The heuristic puts a fixed",
+        "rectangle at the mask's centroid, closing across its minor principal axis: a figure it matches says little.",
         "",
         "## Table I: image-wise and object-wise accuracy",
         "",
+        f"Test images: {iw.get('images', 0)} image-wise, {ow.get('images', 0)} object-wise.",
+        "",
         "| method | image-wise | object-wise | FPS |",
         "|---|---|---|---|",
-        f"| **ours: Mask-GD (predicted masks)** | {_pct(iw.get('maskgd'))} | {_pct(ow.get('maskgd'))} | "
-        f"{metrics.get('fps', 0):.1f} (CPU) |",
-        f"| ours: Mask-GD with ground-truth masks (upper bound) | {_pct(iw.get('maskgd_gt_mask'))} | "
-        f"{_pct(ow.get('maskgd_gt_mask'))} | - |",
-        f"| ours: whole-image detector | {_pct(iw.get('whole_image'))} | {_pct(ow.get('whole_image'))} | - |",
+    ]
+    lines += [
+        f"| {label} | {_with_interval(iw, key)} | {_with_interval(ow, key)} | {fps if key == 'maskgd' else '-'} |"
+        for key, label in METHODS
+    ]
+    lines += [
         f"| paper: Mask-GD, Cornell RGB | {paper_iw['rgb']} | {paper_ow['rgb']} | {PAPER['cornell']['fps']} (GPU) |",
         f"| paper: Mask-GD, Cornell RGD | {paper_iw['rgd']} | {paper_ow['rgd']} | - |",
     ]
-    lines += [f"| paper: {name} | {a} | {b} | {fps} |" for name, (a, b, fps) in PAPER["peers"].items()]
+    lines += [f"| paper: {name} | {a} | {b} | {peer_fps} |" for name, (a, b, peer_fps) in PAPER["peers"].items()]
+    lines += [
+        "",
+        "Stricter readings of the metric: angle within 15 degrees (Jaccard above 0.25), and Jaccard above 0.4",
+        "(angle within 30 degrees).",
+        "",
+        "| method | image-wise | angle < 15 | Jaccard > 0.4 | object-wise | angle < 15 | Jaccard > 0.4 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, label in METHODS:
+        cells = []
+        for block in (iw, ow):
+            strict = block.get("strict", {})
+            cells += [_pct(block.get(key)), _pct(strict.get("angle15", {}).get(key))]
+            cells.append(_pct(strict.get("jaccard40", {}).get(key)))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "## Table II: Jacquard (paper)",
@@ -194,25 +272,33 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         f"| RGB | {PAPER['jacquard']['rgb']} |",
         f"| RGD | {PAPER['jacquard']['rgd']} |",
         "",
-        "## Table III: change of background",
-        "",
-        "The same test scenes before and after the background changes (ours: the other synthetic background",
-        "family; the paper: trained on Jacquard, tested on Cornell).",
-        "",
-        "| method | before | after | drop |",
-        "|---|---|---|---|",
     ]
-    before = {"maskgd": iw.get("maskgd"), "whole_image": iw.get("whole_image")}
-    pooled = metrics.get("pooled_test", {})
-    for key, label in (("maskgd", "ours: Mask-GD"), ("whole_image", "ours: whole-image detector")):
-        start, after = pooled.get(key, before[key]), shift.get(key)
-        drop = "-" if start is None or after is None else f"{100 * (start - after):.1f}"
-        lines.append(f"| {label} | {_pct(start)} | {_pct(after)} | {drop} |")
-    (t_before, t_after), (s_before, s_after) = PAPER["scene_change"]["traditional"], PAPER["scene_change"]["seg_grasp"]
+    shift, pooled = metrics.get("background_shift"), metrics.get("pooled_test", {})
+    if shift:
+        lines += [
+            "## Table III: change of background",
+            "",
+            "The same test scenes before (both tests pooled) and after the background changes (ours: the other",
+            f"synthetic background family, {shift.get('images', 0)} images; the paper: trained on Jacquard, tested",
+            "on Cornell). Mask-GD with true masks shows how much of a drop is the segmenter's.",
+            "",
+            "| method | before | after | drop |",
+            "|---|---|---|---|",
+        ]
+        for key, label in METHODS:
+            start, after = pooled.get(key), shift.get(key)
+            drop = "-" if start is None or after is None else f"{100 * (start - after):.1f}"
+            lines.append(f"| {label} | {_with_interval(pooled, key)} | {_with_interval(shift, key)} | {drop} |")
+        (t_before, t_after), (s_before, s_after) = (
+            PAPER["scene_change"]["traditional"],
+            PAPER["scene_change"]["seg_grasp"],
+        )
+        lines += [
+            f"| paper: traditional detector | {t_before} | {t_after} | {t_before - t_after:.1f} |",
+            f"| paper: Seg + Grasp | {s_before} | {s_after} | {s_before - s_after:.1f} |",
+            "",
+        ]
     lines += [
-        f"| paper: traditional detector | {t_before} | {t_after} | {t_before - t_after:.1f} |",
-        f"| paper: Seg + Grasp | {s_before} | {s_after} | {s_before - s_after:.1f} |",
-        "",
         f"Segmentation IoU of the predicted masks on the test views: {metrics.get('segmentation_iou', 0):.3f}"
         + (
             f"; on the background-shift views: {metrics['segmentation_iou_background_shift']:.3f}."
@@ -231,8 +317,10 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
             "",
             "| method | per-target accuracy |",
             "|---|---|",
-            f"| ours: Mask-GD (the object's mask component, whitened alone) | {_pct(multi['maskgd'])} |",
-            f"| ours: whole-image detector (cannot be told the target) | {_pct(multi['whole_image'])} |",
+            f"| ours: Mask-GD (the object's mask component, whitened alone) | {_with_interval(multi, 'maskgd')} |",
+            "| ours: whole-image detector told the target (its best detection centred on the object) | "
+            f"{_with_interval(multi, 'whole_image_on_target')} |",
+            f"| ours: whole-image detector, not told the target | {_with_interval(multi, 'whole_image')} |",
             "",
         ]
     lines += [

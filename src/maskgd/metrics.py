@@ -105,3 +105,16 @@ def top1_accuracy(
         total=len(successes),
         without_prediction=sum(prediction is None for prediction in predictions),
     )
+
+
+def bootstrap_interval(
+    successes: Sequence[bool] | np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """A seeded percentile-bootstrap interval of an accuracy, resampling images (or targets)."""
+    values = np.asarray(successes, dtype=np.float64)
+    if len(values) == 0:
+        return 0.0, 0.0
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
+    low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(low), float(high)

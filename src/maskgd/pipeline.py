@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from maskgd.augment import ViewConfig, view_image
-from maskgd.evaluation import to_tensor
+from maskgd.data.images import to_tensor
 from maskgd.masks import whiten
 from maskgd.models.detector import ScoredGrasp, decode_detections
 from maskgd.models.segmenter import Segmenter

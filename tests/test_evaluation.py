@@ -1,0 +1,119 @@
+"""The evaluation's pieces on cases whose answers are known: scoring with intervals, the stricter
+readings, the threshold sweeps, the angle confusion, the heuristic baseline and the multi-object
+target check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maskgd.baselines import principal_axis_grasp
+from maskgd.data.images import read_rgb
+from maskgd.data.synthetic import SyntheticConfig, fill, generate_multi_object, read_scene_objects
+from maskgd.data.synthetic.objects import annulus
+from maskgd.evaluation import angle_confusion, score_methods, summarise, target_successes, threshold_sweeps
+from maskgd.grasp import Grasp, encode_angle
+from maskgd.metrics import bootstrap_interval
+from maskgd.models.detector import ScoredGrasp
+from maskgd.pipeline import DetectedObject, Prediction
+
+TRUTHS = [[Grasp(50 + 10 * i, 60, 10.0 * i - 40, 30, 14)] for i in range(8)]
+
+
+def shifted(grasp: Grasp, dx: float = 0.0, dtheta: float = 0.0) -> Grasp:
+    return Grasp(grasp.x + dx, grasp.y, grasp.theta + dtheta, grasp.w, grasp.h)
+
+
+def test_perfect_predictions_score_one_and_shifted_ones_zero():
+    perfect = [truths[0] for truths in TRUTHS]
+    moved = [shifted(t[0], dx=40) for t in TRUTHS]
+    block = score_methods({"perfect": perfect, "moved": moved, "none": [None] * len(TRUTHS)}, TRUTHS)
+    assert block["perfect"] == 1.0 and block["moved"] == 0.0 and block["none"] == 0.0
+    assert block["ci95"]["perfect"] == [1.0, 1.0] and block["ci95"]["moved"] == [0.0, 0.0]
+    assert block["strict"]["angle15"]["perfect"] == block["strict"]["jaccard40"]["perfect"] == 1.0
+    assert block["images"] == len(TRUTHS)
+
+
+def test_stricter_readings_fail_what_the_standard_metric_lets_pass():
+    turned = [shifted(t[0], dtheta=20) for t in TRUTHS]  # within 30 degrees, not within 15
+    thin = [Grasp(t[0].x, t[0].y, t[0].theta, t[0].w, t[0].h / 3) for t in TRUTHS]  # Jaccard 1/3
+    block = score_methods({"turned": turned, "thin": thin}, TRUTHS)
+    assert block["turned"] == 1.0 and block["strict"]["angle15"]["turned"] == 0.0
+    assert block["strict"]["jaccard40"]["turned"] == 1.0
+    assert block["thin"] == 1.0 and block["strict"]["jaccard40"]["thin"] == 0.0
+
+
+def test_bootstrap_interval_holds_the_accuracy_is_seeded_and_narrows_with_more_images():
+    rng = np.random.default_rng(0)
+    few, many = rng.random(40) < 0.8, rng.random(4000) < 0.8
+    low, high = bootstrap_interval(few)
+    assert low < few.mean() < high and bootstrap_interval(few) == (low, high)
+    assert bootstrap_interval(few, seed=1) != (low, high)
+    many_low, many_high = bootstrap_interval(many)
+    assert many_high - many_low < (high - low) / 5  # about 1/sqrt(100) as wide
+    # A binomial 95% interval for 40 images at 80% is about +-12 points.
+    assert 0.15 < high - low < 0.35
+    assert summarise({"m": few})["ci95"]["m"] == [round(low, 4), round(high, 4)]
+
+
+def test_threshold_sweeps_tighten_monotonically_and_cross_where_expected():
+    # Every prediction overlaps its truth with Jaccard 0.3 and is turned by 12 degrees.
+    predictions = [Grasp(t[0].x, t[0].y, t[0].theta + 12, t[0].w, t[0].h * 0.3) for t in TRUTHS]
+    sweeps = threshold_sweeps(predictions, TRUTHS)
+    jaccard = {p["threshold"]: p["accuracy"] for p in sweeps["jaccard"]}
+    angle = {p["threshold"]: p["accuracy"] for p in sweeps["angle"]}
+    assert jaccard[0.25] == jaccard[0.275] == 1.0 and jaccard[0.30] == jaccard[0.35] == 0.0
+    assert angle[10] == 0.0 and angle[15] == angle[30] == 1.0
+
+
+def test_angle_confusion_pairs_the_prediction_with_the_truth_it_overlaps_most():
+    truths = [[Grasp(50, 50, 0, 30, 14), Grasp(120, 50, 60, 30, 14)]]
+    prediction = Grasp(118, 51, 40, 30, 14)  # on the second truth, in another angle bin
+    (row,) = angle_confusion([prediction], truths, bins=19)
+    assert row == {"actual": int(encode_angle(60, 19)), "predicted": int(encode_angle(40, 19))}
+    assert angle_confusion([None], truths, bins=19) == []
+
+
+def test_heuristic_closes_across_a_bar_and_misses_a_ring():
+    bar = fill([np.array([[200, 230], [440, 250], [438, 270], [198, 250]], dtype=np.float64)])
+    grasp = principal_axis_grasp(bar)
+    # The bar runs at about -4.8 degrees on screen (y down): the jaws close across it, at about 85.
+    assert abs(((grasp.theta - 85.2 + 90) % 180) - 90) < 2
+    assert (grasp.x, grasp.y) == pytest.approx((319, 250), abs=2) and (grasp.w, grasp.h) == (25.0, 12.0)
+    ring = fill([part + [320, 240] for part in annulus(60, 40)])
+    centre = principal_axis_grasp(ring)
+    assert not ring[int(centre.y), int(centre.x)]  # the centroid of a ring is in its hole
+    assert principal_axis_grasp(np.zeros((10, 10), dtype=bool)) is None
+
+
+class OraclePipeline:
+    """Answers every target with a grasp of the object under the pixel, or of another object."""
+
+    def __init__(self, scenes_dir, wrong: bool = False):
+        self.scenes_dir, self.wrong = scenes_dir, wrong
+
+    def predict(self, rgb, target="all", top_k=5):
+        rgb_path = next(p for p in self.scenes_dir.rglob("pcd*r.png") if np.array_equal(read_rgb(p), rgb))
+        instances, objects = read_scene_objects(rgb_path)
+        if target == "all":  # everything: the objects' grasps, each scored by its object's order
+            grasps = [ScoredGrasp(o.grasps[0], 1.0 - 0.1 * k) for k, o in enumerate(objects)]
+            if self.wrong:  # scores that rank another object's grasp first
+                grasps = [ScoredGrasp(g.grasp, 1 - g.score) for g in grasps]
+            whole = DetectedObject(0, int((instances > 0).sum()), (0, 0, 1, 1), instances > 0, tuple(grasps), True)
+            return Prediction(rgb.shape[1], rgb.shape[0], (whole,))
+        x, y = target
+        named = next(o for o in objects if o.instance == instances[int(y), int(x)])
+        chosen = next(o for o in objects if o is not named) if self.wrong else named
+        found = DetectedObject(0, 1, (0, 0, 1, 1), instances > 0, (ScoredGrasp(chosen.grasps[0], 0.9),), True)
+        return Prediction(rgb.shape[1], rgb.shape[0], (found,))
+
+
+def test_target_successes_score_the_named_object_only(tmp_path):
+    config = SyntheticConfig(images=60)
+    generate_multi_object(tmp_path / "multi", config, scenes=3, object_ids=range(40, 60), objects_per_scene=(2, 3))
+    scenes = tmp_path / "multi"
+    assert all(target_successes(OraclePipeline(scenes), scenes))
+    assert not any(target_successes(OraclePipeline(scenes, wrong=True), scenes))
+    # Told the target, the best grasp centred on the named object counts, whatever scored higher elsewhere.
+    on_target = target_successes(OraclePipeline(scenes, wrong=True), scenes, on_target=True)
+    assert on_target and all(on_target)
