@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from maskgd.data import read_cornell, read_jacquard
+from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_background, render_scene
 from maskgd.masks import label_dataset, label_mask, label_quality, mask_iou, table_height
 
 
@@ -74,3 +75,12 @@ def test_shipped_policy_uses_the_dataset_masks_and_still_measures(jacquard_root,
     assert all(label.source == "shipped" and label.iou is not None for label in labels)
     with pytest.raises(ValueError, match="mask policy"):
         label_dataset(dataset, tmp_path, policy="guess")
+
+
+def test_an_object_grasped_by_one_part_is_labelled_whole():
+    # A mug's body is wider than the gripper: its grasps are all on the handle, far from most of it.
+    config = SyntheticConfig(images=len(SHAPES), images_per_object=1)
+    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
+    mug = render_scene(config, SHAPES.index("mug"), backgrounds)
+    label = label_mask(mug.rgb, mug.grasps, mug.depth, backgrounds[mug.background_id][0])
+    assert mask_iou(label.mask, mug.mask) > 0.95

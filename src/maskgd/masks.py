@@ -128,6 +128,15 @@ def _grasp_region(grasps: np.ndarray, shape: tuple[int, int], margin: int) -> np
     return cv2.dilate(region, kernel).astype(bool)
 
 
+def _crossed_components(cue: np.ndarray, grasps: np.ndarray, grow: int) -> np.ndarray:
+    """The connected components of ``cue`` that the grasps' opening lines cross, grown by ``grow``."""
+    _, components = cv2.connectedComponents(cue.astype(np.uint8))
+    crossed = {int(c) for rows, cols in _opening_lines(grasps, cue.shape) for c in np.unique(components[rows, cols])}
+    crossed.discard(0)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1))
+    return cv2.dilate(np.isin(components, list(crossed)).astype(np.uint8), kernel).astype(bool)
+
+
 def label_mask(
     rgb: np.ndarray,
     grasps: list[Grasp],
@@ -154,6 +163,10 @@ def label_mask(
         # Depth, where there is some, is the better cue: background differences include shadows.
         (hint if depth is not None else cue).__ior__(differs)
         cues.append("background")
+    if cue.any():
+        # The object is all of the raised (or changed) region its grasps cross, however far it reaches
+        # beyond them: a mug grasped only by its handle is still the whole mug.
+        region |= _crossed_components(cue, array, 2 * config.band + 1)
     cue &= region
     hint &= region
 
