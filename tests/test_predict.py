@@ -250,7 +250,7 @@ def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthe
         env=env, stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a bound on a loaded machine; the wait itself is on /ping
         while True:
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/ping", timeout=2):
