@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import subprocess
 import sys
@@ -20,19 +19,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import REPO, context
+import yaml
+
+from common import REPO, clone_env, context
 
 STAGE = re.compile(r"Running stage '([^']+)'")
 
 
 def timed_repro(clone: Path) -> tuple[dict[str, float], float, str]:
-    env = os.environ | {
-        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
-        "PYTHONPATH": str(clone / "src"),  # the clone's library, not an editable install's
-        "DVC_NO_ANALYTICS": "1",
-        "MLFLOW_DISABLE_TELEMETRY": "true",
-        "CI": "1",
-    }
+    env = clone_env(clone)
     start = time.perf_counter()
     process = subprocess.Popen(
         [sys.executable, "-m", "dvc", "repro"], cwd=clone, env=env, stdout=subprocess.PIPE,
@@ -55,6 +50,23 @@ def timed_repro(clone: Path) -> tuple[dict[str, float], float, str]:
     return stages, round(total, 1), "".join(log)
 
 
+DATA_STAGES = ("download", "mask_label", "split", "augment")
+
+
+def compare_data_stages(committed: dict | None, clone: Path) -> dict:
+    """Whether the data stages wrote what the committed dvc.lock names: per stage, the outputs whose
+    hash differs (empty: the same bytes)."""
+    ran = yaml.safe_load((clone / "dvc.lock").read_text())["stages"]
+    if committed is None:
+        return {"committed_lock": False}
+    differs = {}
+    for stage in DATA_STAGES:
+        before = {o["path"]: o["md5"] for o in committed["stages"].get(stage, {}).get("outs", [])}
+        after = {o["path"]: o["md5"] for o in ran[stage]["outs"]}
+        differs[stage] = sorted(path for path in after if before.get(path) != after[path])
+    return {"committed_lock": True, "same": not any(differs.values()), "outputs_that_differ": differs}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
@@ -62,8 +74,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         clone = args.keep or Path(scratch) / "maskgd"
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+        committed = clone / "dvc.lock"
+        committed_lock = committed.read_text() if committed.exists() else None
         stages, total, _ = timed_repro(clone)
         again_stages, again_total, again_log = timed_repro(clone)
+        lock_check = compare_data_stages(yaml.safe_load(committed_lock) if committed_lock else None, clone)
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=clone, capture_output=True, text=True
+        ).stdout.split("\n")
         evaluation = json.loads((clone / "metrics/evaluate.json").read_text())
         trainings = {
             name: json.loads((clone / f"metrics/{name}.json").read_text())["train_seconds"]
@@ -75,6 +93,8 @@ def main() -> None:
         "fit_seconds": trainings,
         "second_repro_seconds": again_total,
         "second_repro_ran_stages": sorted(again_stages),
+        "data_stages_as_committed_lock": lock_check,
+        "committed_files_changed_by_the_run": sorted(line[3:] for line in changed if line.strip()),
         "accuracy": {kind: evaluation[kind] for kind in ("image_wise", "object_wise") if kind in evaluation},
         "multi_object": evaluation.get("multi_object"),
         "segmentation_iou": evaluation.get("segmentation_iou"),
