@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import torch
 import yaml
 
@@ -98,6 +99,7 @@ def test_interrupted_repro_runs_again_cleanly(project, tmp_path):
     assert "up to date" in dvc(project, "repro", "augment")
 
 
+@pytest.mark.slow  # about a minute: two ranks of both trainings
 def test_training_scales_out_with_ddp_over_two_processes(project):
     for key, value in TINY_TRAINING.items():
         set_param(project, key, value)

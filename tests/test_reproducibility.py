@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 import yaml
 
 from maskgd.data import read_cornell
@@ -30,6 +31,7 @@ def test_data_stages_write_the_same_bytes_with_one_or_two_workers(tmp_path):
     assert all(one[stage] for stage in DATA_STAGES)  # every stage has outputs to compare
 
 
+@pytest.mark.slow  # the worker-count test above covers most of it
 def test_a_stage_run_again_writes_the_same_bytes(project):
     dvc(project, "repro", "augment")
     first = stage_outputs(project)
