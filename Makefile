@@ -6,6 +6,8 @@ export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 export DVC_NO_ANALYTICS := 1
 export MLFLOW_DISABLE_TELEMETRY := true
 
+BENCH_CLONE := /tmp/maskgd-benchmark-clone
+
 .PHONY: setup repro test lint benchmarks
 
 setup: $(STAMP)
@@ -24,11 +26,15 @@ test: setup
 	pytest
 
 # Figures for docs/benchmarks.md. Inference benchmarks use the models of this checkout (after `make repro`);
-# bench_repro.py times the whole default pipeline in a fresh clone of the current commit.
+# bench_repro.py times the whole default pipeline in a fresh clone of the current commit and keeps that clone
+# for bench_seeds.py, which trains and evaluates it again with training seeds 1 and 2 (about 25 minutes).
 benchmarks: repro
 	python benchmarks/bench_synthetic.py
 	python benchmarks/bench_metric.py
 	python benchmarks/bench_augment.py
 	python benchmarks/bench_inference.py
 	python benchmarks/bench_predict.py --serve
-	python benchmarks/bench_repro.py
+	rm -rf $(BENCH_CLONE)
+	python benchmarks/bench_repro.py --keep $(BENCH_CLONE)
+	python benchmarks/bench_seeds.py --clone $(BENCH_CLONE)
+	rm -rf $(BENCH_CLONE)
