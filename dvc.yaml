@@ -49,6 +49,7 @@ stages:
     deps:
       - pipelines/split.py
       - src/maskgd/splits.py
+      - src/maskgd/data/synthetic
       - data/raw/${dataset}
       - data/masks/${dataset}
     params:
@@ -76,6 +77,7 @@ stages:
     cmd: python pipelines/train_segmenter.py
     deps:
       - pipelines/train_segmenter.py
+      - src/maskgd/augment.py
       - src/maskgd/models/segmenter.py
       - src/maskgd/training
       - data/prepared/${dataset}
@@ -145,6 +147,8 @@ stages:
     cmd: python pipelines/evaluate.py
     deps:
       - pipelines/evaluate.py
+      - src/maskgd/augment.py
+      - src/maskgd/data
       - src/maskgd/evaluation.py
       - src/maskgd/baselines.py
       - src/maskgd/metrics.py
@@ -155,12 +159,14 @@ stages:
       - models/segmenter
       - models/grasp
       - models/grasp_whole_image
+      - data/raw/${dataset}
       - data/splits/${dataset}
       - data/prepared/${dataset}
       - data/segmented/${dataset}
     params:
       - evaluate
       - split
+      - datasets.${dataset}
       - train_grasp.model.detections_per_img
     outs:
       - reports/overlays

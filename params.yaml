@@ -20,7 +20,10 @@ datasets:
       images: 500
       images_per_object: 5
       seed: 0
-      background: plain
+      # Table families training scenes are drawn from (maskgd.data.synthetic.BACKGROUND_FAMILIES);
+      # split.background_shift holds out another for Table III.
+      backgrounds: [plain, wood, fabric, tiles, clutter, photo]
+      tables_per_family: 8
       workers: 2
     masks: auto
     depth_range_m: [0.5, 1.2]
@@ -59,7 +62,7 @@ split:
   fold: 0
   val_fraction: 0.15
   seed: 0
-  background_shift: true  # synthetic data: the test scenes again on the other background family
+  background_shift: stone  # synthetic data: the test scenes again on this held-out table family (null: none)
   multi_object_scenes: 30  # synthetic data: scenes of 2-5 test objects, each one a target in turn (0: none)
 
 augment:
@@ -94,6 +97,18 @@ train_segmenter:
     deep_supervision: false
     pretrained: none        # none, imagenet (torchvision's cache), or a path to a state dict
     input_size: 96          # run at this size and up-sample the mask (null: the view's size)
+  # Changes of look (masks unchanged) on every training view, drawn anew each epoch: what a table
+  # family, light or camera the segmenter never saw may do (maskgd.augment.AppearanceConfig).
+  appearance:
+    hue: 40           # degrees, either way
+    saturation: 0.3
+    brightness: 0.3
+    contrast: 0.3
+    gamma: 0.3
+    blur: 0.3         # chances
+    noise: 0.3
+    jpeg: 0.2
+    grey: 0.1
   max_epochs: 4
   batch_size: 16
   lr: 0.003
@@ -139,3 +154,10 @@ evaluate:
   heuristic:           # the principal-axis baseline's fixed rectangle, in view pixels
     opening: 25
     jaw: 12
+  # Zero-shot check on real frames that no stage trains on (null path: none; an absent folder is
+  # skipped with the reason). crop: the side of the frame's centred square that shows what the
+  # training crop showed, so objects come at the scale the models learned (see maskgd predict --crop).
+  real_frames:
+    path: ../shared/realdata/jacquard_samples_SteveHao74_ggcnn_shahao/Jacquard_Samples
+    format: jacquard
+    crop: 1024

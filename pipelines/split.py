@@ -1,10 +1,12 @@
 """Stage split: seeded train / val / test lists; for synthetic data also the background-shift test set
-and multi-object scenes of the test objects (frames for the whole pipeline, target by target)."""
+(the test scenes on a held-out table family) and multi-object scenes of the test objects (frames for
+the whole pipeline, target by target)."""
 
 from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 from maskgd.data import read_dataset
@@ -38,18 +40,23 @@ def main() -> None:
     counts = {part: len(ids) for part, ids in split.parts.items()}
 
     if stage["background_shift"] and entry["source"] == "synthetic":
-        # The same test scenes (objects, poses, grasps) rendered on the other background family.
+        # The same test scenes (objects, poses, grasps, light) on tables of a family no view trained on.
         config = SyntheticConfig(**entry["synthetic"])
-        other = next(family for family in BACKGROUND_FAMILIES if family != config.background)
+        family = stage["background_shift"]
+        if family in config.backgrounds:
+            raise SystemExit(
+                f"split.background_shift: {family!r} is one of the training families {list(config.backgrounds)}; "
+                f"hold out another of {BACKGROUND_FAMILIES}"
+            )
         test_ids = sorted({i for ids in split.test.values() for i in ids})
-        shifted = SyntheticConfig(**{**entry["synthetic"], "background": other})
+        shifted = replace(config, backgrounds=(family,))
         generate(out_dir / "background_shift", shifted, indices=[int(i) - config.first_image_id for i in test_ids])
-        counts["background_shift"] = len(test_ids)
+        counts["background_shift"] = {"family": family, "images": len(test_ids)}
     if stage["multi_object_scenes"] and entry["source"] == "synthetic":
         config = SyntheticConfig(**entry["synthetic"])
         test_ids = {i for ids in split.test.values() for i in ids}
         test_objects = sorted({int(e.object_id) for e in entries if e.sample_id in test_ids})
-        multi = SyntheticConfig(**entry["synthetic"] | {"first_image_id": config.first_image_id + config.images})
+        multi = replace(config, first_image_id=config.first_image_id + config.images)
         if len(test_objects) >= 2:  # 2-5 objects a scene, as many as there are test objects
             counts["multi_object"] = generate_multi_object(
                 out_dir / "multi_object",

@@ -19,7 +19,7 @@ REALDATA = Path(os.environ.get("MASKGD_REALDATA", REPO.parent / "shared" / "real
 JACQUARD_SAMPLES = REALDATA / "jacquard_samples_SteveHao74_ggcnn_shahao" / "Jacquard_Samples"
 CORNELL_FRAMES = REALDATA / "cornell_ivalab_grasp_annotation_tool" / "data"
 
-SMALL_SYNTHETIC = SyntheticConfig(images=12, images_per_object=3, seed=7, backgrounds=2)
+SMALL_SYNTHETIC = SyntheticConfig(images=12, images_per_object=3, seed=7, tables_per_family=2)
 
 
 def require(path: Path) -> Path:
@@ -108,8 +108,10 @@ def make_project(copy: Path, workers: int = 1) -> Path:
             shutil.copy2(REPO / name, copy / name)
     (copy / "dvc.lock").unlink(missing_ok=True)
     params = yaml.safe_load((copy / "params.yaml").read_text())
-    synthetic = dict(images=10, images_per_object=2, backgrounds=2, workers=workers)
+    synthetic = dict(images=10, images_per_object=2, tables_per_family=2, workers=workers)
     params["datasets"]["synthetic"]["synthetic"].update(synthetic)
+    # The copy lies elsewhere: the real frames by their absolute path (absent, the check is skipped).
+    params["evaluate"]["real_frames"]["path"] = str(JACQUARD_SAMPLES)
     params["mask_label"]["workers"] = params["augment"]["workers"] = workers
     params["augment"]["copies"] = 2
     params["split"]["multi_object_scenes"] = 2

@@ -63,7 +63,7 @@ def test_synthetic_source_writes_dataset_and_manifest(tmp_path):
     params = {
         "source": "synthetic",
         "format": "cornell",
-        "synthetic": {"images": 4, "images_per_object": 2, "seed": 1, "backgrounds": 1},
+        "synthetic": {"images": 4, "images_per_object": 2, "seed": 1, "tables_per_family": 1},
     }
     manifest = fetch_dataset(DatasetSource.from_params(params), tmp_path / "raw" / "synthetic", tmp_path / "dl")
     assert (tmp_path / "raw" / "synthetic" / "01" / "pcd0103r.png").exists()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from maskgd.data import read_cornell, read_jacquard
-from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_background, render_scene
+from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
 from maskgd.masks import label_dataset, label_mask, label_quality, mask_iou, table_height
 
 
@@ -31,7 +31,8 @@ def test_labeller_on_synthetic_scenes(synthetic_root):
             )
             assert set(label.cues) == cues | {"grasps"}
             ious.append(mask_iou(label.mask, sample.mask))
-        assert np.mean(ious) >= 0.95, cues
+        # The empty-table image lacks the scene's light, cable, box and floor: alone it is the weaker cue.
+        assert np.mean(ious) >= (0.95 if "depth" in cues else 0.85), cues
 
 
 def test_labeller_on_real_jacquard_scenes(jacquard_root):
@@ -80,7 +81,7 @@ def test_shipped_policy_uses_the_dataset_masks_and_still_measures(jacquard_root,
 def test_an_object_grasped_by_one_part_is_labelled_whole():
     # A mug's body is wider than the gripper: its grasps are all on the handle, far from most of it.
     config = SyntheticConfig(images=len(SHAPES), images_per_object=1)
-    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
-    mug = render_scene(config, SHAPES.index("mug"), backgrounds)
-    label = label_mask(mug.rgb, mug.grasps, mug.depth, backgrounds[mug.background_id][0])
+    tables = make_tables(config)
+    mug = render_scene(config, SHAPES.index("mug"), tables)
+    label = label_mask(mug.rgb, mug.grasps, mug.depth, tables[mug.background_id][0])
     assert mask_iou(label.mask, mug.mask) > 0.95

@@ -1,4 +1,5 @@
 import hashlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -7,19 +8,23 @@ from maskgd.baselines import principal_axis_grasp
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
 from maskgd.data.synthetic import (
+    BACKGROUND_FAMILIES,
+    FAMILIES,
     MULTI_OBJECT_REGION,
     SHAPES,
     SyntheticConfig,
     fill,
     generate,
     generate_multi_object,
-    make_background,
     make_object,
+    make_table,
+    make_tables,
+    read_image_families,
     read_scene_objects,
     render_scene,
     work_area_box,
 )
-from maskgd.masks import mask_iou
+from maskgd.masks import mask_iou, table_height
 from maskgd.metrics import image_successes, rectangle_match
 
 from conftest import SMALL_SYNTHETIC
@@ -42,15 +47,66 @@ def test_same_seed_same_bytes_for_any_worker_count(synthetic_root, tmp_path):
 
 
 def test_other_background_family_keeps_objects_poses_and_grasps(synthetic_root, tmp_path):
-    generate(tmp_path / "clutter", SyntheticConfig(**{**SMALL_SYNTHETIC.__dict__, "background": "clutter"}))
-    plain, clutter = read_cornell(synthetic_root), read_cornell(tmp_path / "clutter")
-    assert plain.sample_ids == clutter.sample_ids
-    for a, b in zip(plain, clutter, strict=True):
+    generate(tmp_path / "stone", replace(SMALL_SYNTHETIC, backgrounds=("stone",)))
+    plain, stone = read_cornell(synthetic_root), read_cornell(tmp_path / "stone")
+    assert plain.sample_ids == stone.sample_ids
+    assert set(read_image_families(tmp_path / "stone").values()) == {"stone"}
+    for a, b in zip(plain, stone, strict=True):
         assert a.object_id == b.object_id
         np.testing.assert_array_equal(a.mask, b.mask)
         assert a.grasps == b.grasps and a.negatives == b.negatives
         background = ~a.mask
-        assert np.abs(a.rgb[background].astype(int) - b.rgb[background]).mean() > 20
+        assert (np.abs(a.rgb[background].astype(int) - b.rgb[background]).sum(axis=-1) > 15).mean() > 0.5
+
+
+def test_every_family_renders_the_same_bytes_again_and_differs_from_the_others():
+    assert tuple(FAMILIES) == BACKGROUND_FAMILIES
+    config = SyntheticConfig(backgrounds=BACKGROUND_FAMILIES)
+    tables = {}
+    for family in BACKGROUND_FAMILIES:
+        first, again = make_table(config, family, 0)[0], make_table(config, family, 0)[0]
+        np.testing.assert_array_equal(first, again)
+        assert not np.array_equal(first, make_table(config, family, 1)[0])  # a family has many tables
+        tables[family] = first
+
+    # Families differ in kind, not only in colour: compare their textures (grey-level gradients and
+    # their spread), which a colour change leaves alone.
+    def signature(image):
+        grey = image.mean(axis=-1)
+        gradient = np.abs(np.diff(grey, axis=1)).mean() + np.abs(np.diff(grey, axis=0)).mean()
+        return np.array([gradient, grey.std()])
+
+    for one in BACKGROUND_FAMILIES:
+        for other in BACKGROUND_FAMILIES:
+            if one < other:
+                assert not np.array_equal(tables[one], tables[other])
+    texture = {family: signature(table) for family, table in tables.items()}
+    assert texture["plain"][0] < min(texture[f][0] for f in ("wood", "fabric", "tiles", "stone"))
+
+
+def test_scenes_are_drawn_from_the_configured_families_only(tmp_path):
+    config = SyntheticConfig(
+        images=24, images_per_object=3, backgrounds=("wood", "tiles", "photo"), tables_per_family=2
+    )
+    summary = generate(tmp_path / "mixed", config)
+    families = read_image_families(tmp_path / "mixed")
+    assert set(families.values()) == {"wood", "tiles", "photo"} and len(families) == summary["images"]
+    mapping = dict(line.split() for line in (tmp_path / "mixed/backgroundMapping.txt").read_text().splitlines())
+    tables = {f"pcdb_{i + 1:04d}.png": family for i, (family, _) in enumerate(config.tables)}
+    assert all(tables[mapping[f"pcd{image_id}r.png"]] == family for image_id, family in families.items())
+
+
+def test_distractors_in_view_keep_clear_of_the_object_and_its_grasps():
+    config = SyntheticConfig(images=40, backgrounds=("plain",))
+    tables = make_tables(config)
+    seen = 0
+    for index in range(config.images):
+        scene = render_scene(config, index, tables)
+        off_table = (np.abs(table_height(scene.depth)) > 0.004) & ~scene.mask  # boxes, cables, the floor
+        seen += off_table[80:400, 160:480].sum() > 200
+        grasps = fill([g.corners() for g in scene.grasps])
+        assert not (off_table & grasps).any(), f"scene {index}: a distractor under a grasp"
+    assert seen >= 10  # about half the scenes have a board edge, a box or a cable in view
 
 
 def test_grasps_are_geometrically_valid(synthetic_root):
@@ -123,9 +179,13 @@ def test_scene_content_is_plausible(synthetic_root):
     table_depth = np.median(sample.depth[~sample.mask])
     assert 0.02 <= table_depth - object_depth <= 0.08  # objects stand 2-8 cm above the table
     assert sample.rgb[sample.mask].mean(axis=0).max() < 250  # never pure white: that means background
-    # The empty-table image matches the scene away from the object.
+    # The empty-table image matches the scene away from the object, once its light is matched as a
+    # real background shot at another moment would have to be (and most of it: a cable, a box or the
+    # floor may lie in view).
     away = ~sample.mask
-    assert np.abs(sample.rgb[away].astype(int) - sample.background[away]).mean() < 20
+    scene, empty = sample.rgb[away].astype(float), sample.background[away].astype(float)
+    gain = np.median(scene, axis=0) / np.median(empty, axis=0)
+    assert np.median(np.abs(scene - empty * gain).sum(axis=-1)) < 30
 
 
 def test_cli_synthesize_and_inspect(tmp_path, capsys):
@@ -138,7 +198,16 @@ def test_cli_synthesize_and_inspect(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "bad", [{"background": "beach"}, {"images": 0}, {"depth_format": "png"}, {"first_image_id": 9999}]
+    "bad",
+    [
+        {"backgrounds": ("beach",)},
+        {"backgrounds": ()},
+        {"backgrounds": ("plain", "plain")},
+        {"tables_per_family": 0},
+        {"images": 0},
+        {"depth_format": "png"},
+        {"first_image_id": 9999},
+    ],
 )
 def test_bad_configs_are_refused(bad):
     with pytest.raises(ValueError):
@@ -149,11 +218,11 @@ def test_every_part_of_an_object_gets_labels():
     # A handle's grip is as graspable as its round head; drawing labels over the whole object left
     # it unlabelled, so that a detector's good grasps on it scored as failures.
     config = SyntheticConfig(images=70)
-    backgrounds = [make_background(config, i) for i in range(config.backgrounds)]
+    tables = make_tables(config)
     handles = [i for i in range(config.images) if make_object(config, i % config.objects).shape == "handle"]
     assert len(handles) >= 5
     for index in handles:
-        scene = render_scene(config, index, backgrounds)
+        scene = render_scene(config, index, tables)
         head_diameter = max(g.w for g in scene.grasps)
         assert any(g.w < 0.6 * head_diameter for g in scene.grasps), f"scene {index}: no grasp on the grip"
 

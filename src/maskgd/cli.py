@@ -15,7 +15,7 @@ def _synthesize(args: argparse.Namespace) -> int:
     config = SyntheticConfig(
         images=args.images,
         seed=args.seed,
-        background=args.background,
+        backgrounds=tuple(args.backgrounds),
         images_per_object=args.images_per_object,
         depth_format=args.depth_format,
         workers=args.workers,
@@ -69,7 +69,7 @@ def _promote(args: argparse.Namespace) -> int:
 def _predict(args: argparse.Namespace) -> int:
     from maskgd.data.images import read_depth, read_rgb, write_rgb
     from maskgd.overlays import draw_prediction
-    from maskgd.pipeline import PipelineError, load_pipeline, parse_target
+    from maskgd.pipeline import PipelineError, crop_for_scale, load_pipeline, parse_crop, parse_target
 
     if args.depth and len(args.depth) != len(args.images):
         print(f"maskgd predict: {len(args.images)} images but {len(args.depth)} depth maps", file=sys.stderr)
@@ -77,6 +77,7 @@ def _predict(args: argparse.Namespace) -> int:
     target = parse_target(args.target)
     try:
         pipeline = load_pipeline(args.model, args.root)
+        crop = crop_for_scale(pipeline.view, args.scale) if args.scale else parse_crop(args.crop)
     except (PipelineError, ValueError) as error:
         print(f"maskgd predict: {error}", file=sys.stderr)
         return 1
@@ -86,7 +87,7 @@ def _predict(args: argparse.Namespace) -> int:
         try:
             rgb = read_rgb(image_path)
             depth = read_depth(args.depth[number]) if args.depth else None
-            prediction = pipeline.predict(rgb, depth, target, args.top_k)
+            prediction = pipeline.predict(rgb, depth, target, args.top_k, crop)
         except (DatasetError, PipelineError) as error:
             message = str(error) if str(image_path) in str(error) else f"{image_path}: {error}"
             print(f"maskgd predict: {message}", file=sys.stderr)
@@ -113,7 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     synthesize.add_argument("out_dir", type=Path)
     synthesize.add_argument("--images", type=int, default=500)
     synthesize.add_argument("--seed", type=int, default=0)
-    synthesize.add_argument("--background", choices=BACKGROUND_FAMILIES, default="plain")
+    synthesize.add_argument(
+        "--backgrounds", nargs="+", choices=BACKGROUND_FAMILIES, default=["plain"], help="table families to draw from"
+    )
     synthesize.add_argument("--images-per-object", type=int, default=5)
     synthesize.add_argument(
         "--depth-format",
@@ -155,6 +158,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--target", default="all", help="all, largest, an object's index (largest first), or a pixel x,y on it"
     )
     predict.add_argument("--top-k", type=int, default=5, help="grasps per object")
+    framing = predict.add_mutually_exclusive_group()
+    framing.add_argument(
+        "--crop",
+        metavar="SIDE|LEFT,TOP,SIDE",
+        help="the square of your frame that shows what the training crop showed (default: the training crop)",
+    )
+    framing.add_argument(
+        "--scale", type=float, help="your camera's pixels per training-camera pixel: a centred crop that size"
+    )
     predict.add_argument("--out", type=Path, help="write the JSON here (default: standard output)")
     predict.add_argument("--overlay", type=Path, metavar="DIR", help="write <image>_grasps.png pictures here")
     predict.set_defaults(run=_predict)

@@ -73,8 +73,9 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
 def table_height(depth: np.ndarray, iterations: int = 3, inlier_m: float = 0.005) -> np.ndarray:
     """Height above the dominant plane (the table) of every pixel, in the depth's units.
 
-    Least squares on a pixel grid, then again on the inliers only: the object covers a small part of
-    the frame, so it drops out after the first fit.
+    Least squares on a pixel grid, then again on the inliers only. The table is most of the frame:
+    the first fit starts from the pixels near the median depth, so that neither the object nor the
+    floor beyond the board's edge (far deeper) pulls the plane.
     """
     height, width = depth.shape
     step = max(1, min(height, width) // 120)
@@ -83,7 +84,7 @@ def table_height(depth: np.ndarray, iterations: int = 3, inlier_m: float = 0.005
     valid = np.isfinite(samples) & (samples > 0)
     design = np.column_stack([cols[valid], rows[valid], np.ones(valid.sum())]).astype(np.float64)
     values = samples[valid].astype(np.float64)
-    keep = np.ones(len(values), dtype=bool)
+    keep = np.abs(values - np.median(values)) < 6 * inlier_m
     for _ in range(iterations):
         coefficients, *_ = np.linalg.lstsq(design[keep], values[keep], rcond=None)
         keep = np.abs(design @ coefficients - values) < inlier_m

@@ -7,15 +7,19 @@ from dataclasses import dataclass
 import numpy as np
 
 HEIGHT, WIDTH = 480, 640
-BACKGROUND_FAMILIES = ("plain", "clutter")
+# Table families (maskgd.data.synthetic.backgrounds): procedural ones, and photographs from
+# scikit-image's wheel (``photo``: scenes and objects; ``stone``: brick, grass and gravel).
+BACKGROUND_FAMILIES = ("plain", "wood", "fabric", "tiles", "clutter", "photo", "stone")
 
 # Random streams: one per purpose, so that changing one never shifts another.
-OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT = 0, 1, 2, 3, 4
+OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT, TABLE_CHOICE, CAMERA = 0, 1, 2, 3, 4, 5, 6
 
 
 @dataclass(frozen=True)
 class SyntheticConfig:
-    """What to generate. ``images_per_object`` poses of each object; ``max_opening`` and the jaw
+    """What to generate. ``backgrounds``: the table families scenes are drawn from (each scene picks
+    one, and one of its ``tables_per_family`` tables); ``images_per_object`` poses of each object;
+    ``max_opening`` and the jaw
     sizes are the gripper's, in pixels; ``max_grasps`` labels per object at most (20, Jacquard's
     density: with Cornell's 5 to 10, good grasps between two labels along a bar fail the metric);
     ``work_area``: the side of the centred square that every object and its grasps stay inside
@@ -23,9 +27,9 @@ class SyntheticConfig:
 
     images: int = 500
     seed: int = 0
-    background: str = "plain"
+    backgrounds: tuple[str, ...] = ("plain",)
     images_per_object: int = 5
-    backgrounds: int = 8
+    tables_per_family: int = 8
     max_opening: float = 110.0
     jaw_size: tuple[float, float] = (18.0, 32.0)
     finger_margin: float = 6.0
@@ -38,8 +42,15 @@ class SyntheticConfig:
     workers: int = 1
 
     def __post_init__(self) -> None:
-        if self.background not in BACKGROUND_FAMILIES:
-            raise ValueError(f"background must be one of {BACKGROUND_FAMILIES}, got {self.background!r}")
+        # From params.yaml or JSON a list: made a tuple, so the config stays hashable and compares equal.
+        object.__setattr__(self, "backgrounds", tuple(self.backgrounds))
+        unknown = [family for family in self.backgrounds if family not in BACKGROUND_FAMILIES]
+        if not self.backgrounds or unknown or len(set(self.backgrounds)) != len(self.backgrounds):
+            raise ValueError(
+                f"backgrounds must be distinct families of {BACKGROUND_FAMILIES}, got {list(self.backgrounds)}"
+            )
+        if self.tables_per_family < 1:
+            raise ValueError("tables_per_family must be positive")
         if self.depth_format not in ("tiff", "pcd"):
             raise ValueError(f"depth_format must be 'tiff' or 'pcd', got {self.depth_format!r}")
         if self.images < 1 or self.images_per_object < 1:
@@ -54,6 +65,17 @@ class SyntheticConfig:
     @property
     def objects(self) -> int:
         return -(-self.images // self.images_per_object)
+
+    @property
+    def tables(self) -> list[tuple[str, int]]:
+        """Every table scenes may stand on, ``(family, number within the family)``, in file order."""
+        return [(family, table) for family in self.backgrounds for table in range(self.tables_per_family)]
+
+    @property
+    def grasp_reach(self) -> float:
+        """How far a grasp rectangle may reach beyond its object: the fingers' margin and half the
+        widest jaw."""
+        return self.finger_margin + max(self.jaw_size) / 2
 
 
 def stream(config: SyntheticConfig, purpose: int, *keys: int) -> np.random.Generator:

@@ -127,12 +127,15 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
         size = np.clip(size, 1.0, 1.15)
     parts = [part * size for part in parts]
     centroid = np.concatenate(parts).mean(axis=0)
+    # A quarter are black, grey or pale (real objects often are: a phone, a white rack), the rest
+    # coloured; all kept away from pure white, which is what the segmenter paints the background.
+    neutral = rng.random() < 0.25
+    colour = hsv_colour(rng, (0.0, 0.12), (0.08, 0.85)) if neutral else hsv_colour(rng, (0.35, 1.0), (0.3, 0.85))
     return ObjectSpec(
         object_id=object_id,
         shape=shape,
         parts=tuple(part - centroid for part in parts),
-        # Kept away from pure white, which is what the segmenter paints the background.
-        colour=hsv_colour(rng, (0.35, 1.0), (0.3, 0.85)),
+        colour=colour,
         second_colour=hsv_colour(rng, (0.2, 1.0), (0.2, 0.8)),
         texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
         height_m=float(rng.uniform(0.02, 0.08)),

@@ -3,9 +3,11 @@ what runs.
 
 Each scene is one object on a table inside the work area, seen from above at 640x480; each object
 appears in several images in different poses (turned, moved anywhere in the work area, a little
-foreshortened), so an object-wise split means something. The object, its pose and its grasps are
-drawn from random streams that do not depend on the background family, so the same seed rendered on
-the other family gives the same scenes on a new background: the background-shift test set.
+foreshortened), so an object-wise split means something. Each scene stands on a table of one of
+the configured families, with what else lies in view (:func:`.backgrounds.place_distractors`) and
+what light and the camera add (:mod:`.camera`). The object, its pose, its grasps, the distractors
+and the light are drawn from streams that do not depend on the family, so the same seed rendered
+with another family gives the same scenes on new tables: the background-shift test set.
 
 Same seed, same bytes: every image draws from its own ``numpy`` generator seeded by
 ``(seed, stream, index)``.
@@ -24,13 +26,14 @@ import numpy as np
 
 from maskgd.data.cornell import image_folder, write_point_cloud, write_rectangles
 from maskgd.data.images import write_depth, write_mask, write_rgb
-from maskgd.data.synthetic.backgrounds import make_background
+from maskgd.data.synthetic.backgrounds import Table, make_tables, place_distractors
+from maskgd.data.synthetic.camera import cast_shadow, expose
 from maskgd.data.synthetic.config import (
-    BACKGROUND_FAMILIES,
+    CAMERA,
     HEIGHT,
-    LIGHTING,
     MULTI_OBJECT,
     SCENE,
+    TABLE_CHOICE,
     WIDTH,
     SyntheticConfig,
     stream,
@@ -41,8 +44,8 @@ from maskgd.data.synthetic.objects import ObjectSpec, make_object, texture
 from maskgd.grasp import Grasp
 
 _TABLE_DEPTH_M = 0.70 + 0.00006 * (ROWS - HEIGHT / 2) + 0.00002 * (COLS - WIDTH / 2)
-# How far a grasp rectangle may reach beyond its object: the fingers' margin and half the widest jaw.
-_GRASP_REACH = 22.0
+# The view a default 320-pixel centre crop sees: where distractors are put to be seen.
+_CROP_VIEW = (WIDTH / 2 - 160, HEIGHT / 2 - 160, WIDTH / 2 + 160, HEIGHT / 2 + 160)
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,8 @@ class Scene:
     rgb: np.ndarray
     depth: np.ndarray
     mask: np.ndarray
-    background_id: int
+    background_id: int  # the table, an index of config.tables
+    family: str
     grasps: list[Grasp]
     negatives: list[Grasp]
 
@@ -69,16 +73,22 @@ def _pose(obj: ObjectSpec, config: SyntheticConfig, rng: np.random.Generator) ->
     parts = place(obj.parts, rng.uniform(0, 360), np.zeros(2), rng.uniform(0.9, 1.1), rng.uniform(-0.0012, 0.0012, 2))
     points = np.concatenate(parts)
     x0, y0, x1, y1 = work_area_box(config)
-    low = np.array([x0, y0]) + _GRASP_REACH - points.min(axis=0)
-    high = np.array([x1, y1]) - _GRASP_REACH - points.max(axis=0)
+    low = np.array([x0, y0]) + config.grasp_reach - points.min(axis=0)
+    high = np.array([x1, y1]) - config.grasp_reach - points.max(axis=0)
     if (low > high).any():
         return None
     centre = rng.uniform(low, high)
     return [part + centre for part in parts]
 
 
-def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np.ndarray, list[np.ndarray]]]) -> Scene:
-    """Scene ``index``: its object, pose and grasps come from streams independent of the family."""
+def pick_table(config: SyntheticConfig, index: int) -> int:
+    """The table (an index of ``config.tables``) scene ``index`` stands on."""
+    return int(stream(config, TABLE_CHOICE, index).integers(len(config.tables)))
+
+
+def render_scene(config: SyntheticConfig, index: int, tables: list[Table]) -> Scene:
+    """Scene ``index`` on the tables ``make_tables(config)``: its object, pose, grasps and light
+    come from streams independent of the families."""
     rng = stream(config, SCENE, index)
     obj = make_object(config, index % config.objects)
     x0, y0, x1, y1 = work_area_box(config)
@@ -93,8 +103,10 @@ def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np
             break
     else:
         raise RuntimeError(f"scene {index}: no pose of object {obj.object_id} ({obj.shape}) gave two grasps")
-    background_id = int(rng.integers(config.backgrounds))
-    rgb, depth, instances = _paint(config, index, [(obj, parts)], backgrounds[background_id], rng)
+    background_id = pick_table(config, index)
+    rgb, depth, instances = _paint(
+        config, stream(config, CAMERA, index), [(obj, parts, grasps)], tables[background_id], rng
+    )
     return Scene(
         image_id=config.first_image_id + index,
         object_id=obj.object_id,
@@ -102,6 +114,7 @@ def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np
         depth=depth,
         mask=instances > 0,
         background_id=background_id,
+        family=config.tables[background_id][0],
         grasps=grasps,
         negatives=negatives,
     )
@@ -109,16 +122,17 @@ def render_scene(config: SyntheticConfig, index: int, backgrounds: list[tuple[np
 
 def _paint(
     config: SyntheticConfig,
-    index: int,
-    placed: list[tuple[ObjectSpec, list[np.ndarray]]],
-    background: tuple[np.ndarray, list[np.ndarray]],
+    camera: np.random.Generator,
+    placed: list[tuple[ObjectSpec, list[np.ndarray], list[Grasp]]],
+    table: Table,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """RGB, depth and instance labels (1, 2, ... in ``placed`` order) of objects on a table; the
-    family-specific lighting draws from its own stream, so the scene's stream stays the same."""
+    """RGB, depth and instance labels (1, 2, ... in ``placed`` order) of objects on a table. The
+    objects' surfaces draw from the scene's stream ``rng``; the table's tint, the distractors and
+    the light from ``camera``, so neither depends on the table family."""
     instances = np.zeros((HEIGHT, WIDTH), dtype=np.uint8)
     surfaces = []
-    for number, (obj, parts) in enumerate(placed, 1):
+    for number, (obj, parts, _) in enumerate(placed, 1):
         mask = fill(parts) & (instances == 0)
         instances[mask] = number
         ys, xs = np.nonzero(mask)
@@ -127,23 +141,28 @@ def _paint(
         surface *= (0.9 + 0.2 * smooth_noise(rng, 3))[window][..., None]
         surfaces.append((window, mask, surface))
 
-    lighting = stream(config, LIGHTING, BACKGROUND_FAMILIES.index(config.background), index)
-    table, distractors = background
-    scene = table.astype(np.float32)
-    if config.background == "clutter":
-        shift = lighting.uniform([6, 4], [16, 12])
-        shadow = fill([part + shift for _, parts in placed for part in parts])
-        shadow = cv2.GaussianBlur(shadow.astype(np.float32), (0, 0), 4)
-        scene *= 1 - lighting.uniform(0.25, 0.45) * shadow[..., None]
+    image, table_distractors = table
+    scene = image.astype(np.float32)
+    if placed and camera.random() < 0.2:
+        # A table close in colour to the object: its pattern kept, its colour the object's.
+        shade = scene.mean(axis=-1, keepdims=True) / max(float(scene.mean()), 1.0)
+        tint = np.asarray(placed[0][0].colour, dtype=np.float32) * camera.uniform(0.8, 1.25)
+        scene = scene * 0.3 + 0.7 * shade * tint
+    objects = instances > 0
+    cast_shadow(scene, objects, camera)
+    keep_clear = objects | fill([g.corners() for _, _, grasps in placed for g in grasps])
+    keep_clear = cv2.dilate(keep_clear.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    in_view = place_distractors(scene, keep_clear, camera, _CROP_VIEW)
     for window, mask, surface in surfaces:
         scene[window][mask[window]] = surface[mask[window]]
-    scene = scene * lighting.uniform(0.9, 1.08) + 3 * lighting.standard_normal(scene.shape, dtype=np.float32)
-    rgb = cv2.GaussianBlur(scene.clip(0, 255).astype(np.uint8), (3, 3), 0.6)
+    rgb = expose(scene, camera)
 
     depth = _TABLE_DEPTH_M.copy()
-    for part in distractors:
+    for part in table_distractors:
         depth[fill([part])] -= 0.01
-    for number, (obj, _) in enumerate(placed, 1):
+    for mask, height_m in in_view:
+        depth[mask & ~objects] -= height_m
+    for number, (obj, _, _) in enumerate(placed, 1):
         depth[instances == number] -= obj.height_m
     depth += 0.0008 * rng.standard_normal(depth.shape, dtype=np.float32)
     depth = (np.round(depth * 1000) / 1000).astype(np.float32)  # a sensor's millimetre steps
@@ -170,6 +189,7 @@ class MultiObjectScene:
     depth: np.ndarray
     instances: np.ndarray
     background_id: int
+    family: str
     objects: list[PlacedObject]
 
 
@@ -177,7 +197,7 @@ def render_multi_object_scene(
     config: SyntheticConfig,
     index: int,
     object_ids: Sequence[int],
-    backgrounds: list[tuple[np.ndarray, list[np.ndarray]]],
+    tables: list[Table],
 ) -> MultiObjectScene:
     """Scene ``index`` with the objects ``object_ids`` side by side (touching allowed, overlapping
     not) in :data:`MULTI_OBJECT_REGION`. An object's grasps are its own grasps that keep clear of
@@ -204,10 +224,11 @@ def render_multi_object_scene(
         grasps = [g for g in find_grasps(parts, config, rng)[0] if not (fill([g.corners()]) & others).any()]
         if grasps:
             kept.append((obj, parts, grasps))
-    background_id = int(rng.integers(config.backgrounds))
-    rgb, depth, instances = _paint(config, index, [(o, p) for o, p, _ in kept], backgrounds[background_id], rng)
+    background_id = pick_table(config, index)
+    rgb, depth, instances = _paint(config, stream(config, MULTI_OBJECT, index, 2), kept, tables[background_id], rng)
     objects = [PlacedObject(o.object_id, number, g) for number, (o, _, g) in enumerate(kept, 1)]
-    return MultiObjectScene(config.first_image_id + index, rgb, depth, instances, background_id, objects)
+    family = config.tables[background_id][0]
+    return MultiObjectScene(config.first_image_id + index, rgb, depth, instances, background_id, family, objects)
 
 
 def generate_multi_object(
@@ -226,14 +247,13 @@ def generate_multi_object(
     low, high = objects_per_scene
     if not 1 <= low <= high or high > len(object_ids):
         raise ValueError(f"objects_per_scene {objects_per_scene}: needs 1 <= low <= high <= {len(object_ids)} objects")
-    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
-    for background_id, (table, _) in enumerate(backgrounds):
-        write_rgb(out_dir / _background_name(background_id), table)
+    tables = make_tables(config)
+    _write_tables(out_dir, tables)
     mapping, targets = [], 0
     for index in range(scenes):
         pick = stream(config, MULTI_OBJECT, index, 1)
         chosen = pick.choice(np.asarray(object_ids), int(pick.integers(low, high + 1)), replace=False)
-        scene = render_multi_object_scene(config, index, [int(i) for i in chosen], backgrounds)
+        scene = render_multi_object_scene(config, index, [int(i) for i in chosen], tables)
         grasps = [g for o in scene.objects for g in o.grasps]
         folder, stem = _write_frame(
             out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.instances > 0, grasps, []
@@ -246,6 +266,16 @@ def generate_multi_object(
         targets += len(scene.objects)
     (out_dir / "backgroundMapping.txt").write_text("".join(mapping))
     return {"scenes": scenes, "objects": targets}
+
+
+def read_image_families(dataset_dir: Path) -> dict[str, str]:
+    """Each image's table family (image id, as the Cornell reader names samples, to family) from a
+    generated dataset's ``synthetic.json``."""
+    path = Path(dataset_dir) / "synthetic.json"
+    try:
+        return json.loads(path.read_text())["families"]
+    except (OSError, ValueError, KeyError) as error:
+        raise FileNotFoundError(f"{path}: no per-image table families here ({error})") from error
 
 
 def read_scene_objects(rgb_path: Path) -> tuple[np.ndarray, list[PlacedObject]]:
@@ -295,11 +325,17 @@ def _background_name(background_id: int) -> str:
     return f"pcdb_{background_id + 1:04d}.png"
 
 
+def _write_tables(out_dir: Path, tables: list[Table]) -> None:
+    """The empty tables, as Cornell's background images (without what each scene adds)."""
+    for background_id, (table, _) in enumerate(tables):
+        write_rgb(out_dir / _background_name(background_id), table)
+
+
 def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: list[int]) -> list[tuple[int, int, int, int, int]]:
-    backgrounds = [make_background(config, b) for b in range(config.backgrounds)]
+    tables = make_tables(config)
     rows = []
     for index in indices:
-        scene = render_scene(config, index, backgrounds)
+        scene = render_scene(config, index, tables)
         _write_frame(out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.mask, scene.grasps, scene.negatives)
         rows.append((scene.image_id, scene.object_id, scene.background_id, len(scene.grasps), len(scene.negatives)))
     return rows
@@ -308,8 +344,9 @@ def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: list[int]) 
 def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | None = None) -> dict:
     """Write the dataset under ``out_dir`` (which must not hold an earlier one) and return counts.
 
-    ``indices`` renders only those scenes (scene ``i`` is image id ``first_image_id + i``): with the
-    other background family, that is how the background-shift test set is made.
+    ``indices`` renders only those scenes (scene ``i`` is image id ``first_image_id + i``): with
+    another table family, that is how the background-shift test set is made. ``synthetic.json``
+    records each image's table family (:func:`read_image_families`).
     """
     out_dir = Path(out_dir)
     _require_empty(out_dir)
@@ -317,8 +354,7 @@ def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | No
     if any(not 0 <= i < config.images for i in scenes):
         raise ValueError(f"scene indices must lie in 0..{config.images - 1}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    for background_id in range(config.backgrounds):
-        write_rgb(out_dir / _background_name(background_id), make_background(config, background_id)[0])
+    _write_tables(out_dir, make_tables(config))
 
     workers = max(1, min(config.workers, len(scenes)))
     chunks = [scenes[start::workers] for start in range(workers)]
@@ -344,6 +380,7 @@ def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | No
         "positive_rectangles": sum(row[3] for row in rows),
         "negative_rectangles": sum(row[4] for row in rows),
         "config": {key: value for key, value in asdict(config).items() if key != "workers"},
+        "families": {f"{row[0]:04d}": config.tables[row[2]][0] for row in rows},
     }
     (out_dir / "synthetic.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
