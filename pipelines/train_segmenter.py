@@ -8,6 +8,7 @@ from pathlib import Path
 import lightning as L
 import torch
 
+from maskgd.augment import AppearanceConfig
 from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model
 from maskgd.training.run import TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
@@ -27,7 +28,9 @@ def main() -> None:
     module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
     result = fit(
         module,
-        SegmentationDataModule(prepared, stage["batch_size"], stage["num_workers"]),
+        SegmentationDataModule(
+            prepared, stage["batch_size"], stage["num_workers"], AppearanceConfig(**stage["appearance"]), stage["seed"]
+        ),
         CHECKPOINTS,
         settings={"stage": stage, "trainer": params["trainer"], "data": tags},
         trainer_config=TrainerConfig(**params["trainer"]),

@@ -1,5 +1,5 @@
 """Training views: the fixed crop and resize every image gets, the random augmentation that only
-training images get, and the RGB or RGD input.
+training images get, the RGB or RGD input, and the appearance changes the segmenter trains under.
 
 The crop is a centre crop of the frame, a fixed geometry: it never looks at the labels, so test
 images are placed exactly as a robot's camera images would be. Augmentation (albumentations) moves
@@ -64,6 +64,40 @@ class AugmentConfig:
     flip: bool = False
 
 
+@dataclass(frozen=True)
+class AppearanceConfig:
+    """Random changes of how a view looks, not of what is in it (masks stay as they are), for the
+    segmenter's training views: hue shift (degrees, either way), saturation and brightness / contrast
+    (fractions, either way), gamma (a fraction around 1), and the chances of a blur, sensor noise,
+    JPEG compression and a grey image. All zeros: no change."""
+
+    hue: float = 0.0
+    saturation: float = 0.0
+    brightness: float = 0.0
+    contrast: float = 0.0
+    gamma: float = 0.0
+    blur: float = 0.0
+    noise: float = 0.0
+    jpeg: float = 0.0
+    grey: float = 0.0
+
+
+def build_appearance_augmenter(config: AppearanceConfig) -> A.Compose:
+    """The albumentations pipeline of ``config``; seed it per view with ``set_random_seed``."""
+    return A.Compose(
+        [
+            # albumentations' saturation shift is in OpenCV's 0-255 units, hue in 0-180 (half degrees).
+            A.HueSaturationValue(config.hue / 2, config.saturation * 255, 0, p=1.0),
+            A.RandomBrightnessContrast(config.brightness, config.contrast, p=1.0),
+            A.RandomGamma((100 * (1 - config.gamma), 100 * (1 + config.gamma)), p=1.0),
+            A.GaussianBlur(sigma_limit=(0.4, 1.5), p=config.blur),
+            A.GaussNoise(std_range=(0.01, 0.05), p=config.noise),
+            A.ImageCompression(quality_range=(30, 90), p=config.jpeg),
+            A.ToGray(p=config.grey),
+        ]
+    )
+
+
 def to_rgd(rgb: np.ndarray, depth: np.ndarray, depth_range_m: tuple[float, float]) -> np.ndarray:
     """RGD: the blue channel replaced by depth clipped to ``depth_range_m`` and scaled to 0-255
     (near is bright)."""
@@ -74,19 +108,33 @@ def to_rgd(rgb: np.ndarray, depth: np.ndarray, depth_range_m: tuple[float, float
     return rgd
 
 
-def crop_box(shape: tuple[int, int], crop: int | None) -> tuple[int, int, int]:
-    """``(left, top, side)`` of the centred square crop of a frame of ``shape`` (H, W)."""
+# Where a view is cut from a frame: the side of a centred square, or a square ``(left, top, side)``.
+Framing = int | tuple[int, int, int]
+
+
+def crop_box(shape: tuple[int, int], crop: Framing | None) -> tuple[int, int, int]:
+    """``(left, top, side)`` of the square a view is cut from, in a frame of ``shape`` (H, W):
+    centred with side ``crop`` (None: the largest centred square; a side beyond the frame is cut to
+    it), or the square ``crop = (left, top, side)``, which must lie inside the frame."""
     height, width = shape
-    side = min(height, width) if crop is None else min(crop, height, width)
-    return (width - side) // 2, (height - side) // 2, side
+    if crop is None or isinstance(crop, int | np.integer):
+        side = min(height, width) if crop is None else min(int(crop), height, width)
+        if side < 1:
+            raise ValueError(f"crop side {crop}: must be positive")
+        return (width - side) // 2, (height - side) // 2, side
+    left, top, side = (int(v) for v in crop)
+    if side < 1 or left < 0 or top < 0 or left + side > width or top + side > height:
+        raise ValueError(f"crop (left {left}, top {top}, side {side}) does not lie inside the {width}x{height} frame")
+    return left, top, side
 
 
 def view_image(
-    rgb: np.ndarray, depth: np.ndarray | None, config: ViewConfig
+    rgb: np.ndarray, depth: np.ndarray | None, config: ViewConfig, crop: Framing | None = None
 ) -> tuple[np.ndarray, np.ndarray | None, tuple[int, int, int]]:
     """The view of a frame the models see (RGB or RGD), its depth, and the crop ``(left, top, side)``
-    it was cut from; the same for training views and for a user's camera images."""
-    left, top, side = crop_box(rgb.shape[:2], config.crop)
+    it was cut from; the same for training views and for a user's camera images. ``crop`` frames a
+    camera other than the training one (default: the training geometry, ``config.crop``)."""
+    left, top, side = crop_box(rgb.shape[:2], config.crop if crop is None else crop)
     window = (slice(top, top + side), slice(left, left + side))
     size = (config.size, config.size)
     image = cv2.resize(rgb[window], size, interpolation=cv2.INTER_AREA)

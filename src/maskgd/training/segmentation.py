@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import lightning as L
@@ -10,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
+from maskgd.augment import AppearanceConfig, build_appearance_augmenter
 from maskgd.data.prepared import read_index, read_view
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
@@ -17,31 +19,54 @@ from maskgd.training.run import log_epoch_overlay, to_uint8_image
 
 
 class MaskDataset(Dataset):
-    """A prepared part's images and masks, decoded once and held in memory (they are small views)."""
+    """A prepared part's images and masks, decoded once and held in memory (they are small views).
 
-    def __init__(self, part_dir: Path) -> None:
+    With ``appearance``, every image is changed in look (not in geometry) as it is read; the change
+    is seeded by ``(seed, epoch, index)``, so it does not depend on the order, the workers or a
+    resumed run (the module sets the epoch).
+    """
+
+    def __init__(self, part_dir: Path, appearance: AppearanceConfig | None = None, seed: int = 0) -> None:
         records = read_index(part_dir)
         views = [read_view(part_dir, record) for record in records]
         self.keys = [record.key for record in records]
         self.images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).contiguous()
         self.masks = torch.from_numpy(np.stack([v.mask for v in views]))[:, None]
+        changes = appearance is not None and appearance != AppearanceConfig()
+        self.augmenter = build_appearance_augmenter(appearance) if changes else None
+        self.seed, self.epoch = seed, 0
 
     def __len__(self) -> int:
         return len(self.images)
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.images[index].float() / 255.0, self.masks[index].float()
+        image = self.images[index]
+        if self.augmenter is not None:
+            self.augmenter.set_random_seed(zlib.crc32(f"{self.seed}:{self.epoch}:{index}".encode()))
+            changed = self.augmenter(image=np.ascontiguousarray(image.permute(1, 2, 0).numpy()))["image"]
+            image = torch.from_numpy(changed).permute(2, 0, 1)
+        return image.float() / 255.0, self.masks[index].float()
 
 
 class SegmentationDataModule(L.LightningDataModule):
-    def __init__(self, prepared_dir: Path, batch_size: int = 16, num_workers: int = 0) -> None:
+    """Training views (changed in appearance by ``appearance``) and validation views as they are."""
+
+    def __init__(
+        self,
+        prepared_dir: Path,
+        batch_size: int = 16,
+        num_workers: int = 0,
+        appearance: AppearanceConfig | None = None,
+        seed: int = 0,
+    ) -> None:
         super().__init__()
         self.prepared_dir = Path(prepared_dir)
         self.batch_size = batch_size
         self.num_workers = num_workers
+        self.appearance, self.seed = appearance, seed
 
     def setup(self, stage: str | None = None) -> None:
-        self.train_set = MaskDataset(self.prepared_dir / "train")
+        self.train_set = MaskDataset(self.prepared_dir / "train", self.appearance, self.seed)
         self.val_set = MaskDataset(self.prepared_dir / "val")
 
     def train_dataloader(self) -> DataLoader:
@@ -98,6 +123,12 @@ class SegmenterLitModule(L.LightningModule):
             for logits in logits_per_head
         ]
         return torch.stack(losses).mean()
+
+    def on_train_epoch_start(self) -> None:
+        # The appearance changes are seeded per epoch: a resumed run draws what an unbroken one would.
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if datamodule is not None and hasattr(datamodule, "train_set"):
+            datamodule.train_set.epoch = self.current_epoch
 
     def training_step(self, batch, batch_index: int) -> torch.Tensor:
         images, masks = batch
