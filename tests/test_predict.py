@@ -28,7 +28,7 @@ from maskgd.data.images import to_tensor, write_depth
 from maskgd.masks import whiten
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
-from maskgd.pipeline import PipelineError, parse_target
+from maskgd.pipeline import PipelineError, crop_for_scale, parse_crop, parse_target
 from maskgd.serving import encode_image, log_pipeline_model
 from maskgd.tracking import GRASP, PIPELINE, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspLitModule
@@ -136,6 +136,43 @@ def test_any_frame_size_works(pipeline):
         prediction = pipeline.predict(rgb)
         assert (prediction.width, prediction.height) == (width, height)
         assert prediction.objects and prediction.objects[0].mask.shape == shape
+
+
+def test_another_camera_framed_by_crop_gives_the_same_grasps_in_its_own_pixels(pipeline, synthetic_root):
+    # A frame of the training camera, seen by a camera with twice the resolution and a wider view:
+    # scaled by 2 and padded. Framed with crop (or scale), the view is the same, so the grasps are
+    # the same, mapped exactly into the other camera's pixels.
+    rgb = next(iter(read_cornell(synthetic_root))).rgb
+    pad_left, pad_top = 70, 38
+    big = cv2.resize(rgb, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+    big = cv2.copyMakeBorder(big, pad_top, 50, pad_left, 90, cv2.BORDER_CONSTANT, value=(128, 128, 128))
+    left, top, side = 160, 80, 320  # the training view's crop of the 640x480 frame
+    box = (pad_left + 2 * left, pad_top + 2 * top, 2 * side)
+    seen, framed = pipeline.predict(rgb, top_k=5), pipeline.predict(big, top_k=5, crop=box)
+    pairs = [
+        (a, b)
+        for one, other in zip(seen.objects, framed.objects, strict=True)
+        for a, b in zip(one.grasps, other.grasps, strict=True)
+    ]
+    assert len(seen.objects) == len(framed.objects) > 0 and pairs
+    for near, far in pairs:
+        assert far.grasp.x == pytest.approx(pad_left + 2 * near.grasp.x)
+        assert far.grasp.y == pytest.approx(pad_top + 2 * near.grasp.y)
+        assert (far.grasp.w, far.grasp.h) == pytest.approx((2 * near.grasp.w, 2 * near.grasp.h))
+        assert far.grasp.theta == near.grasp.theta and far.score == pytest.approx(near.score)
+    # Unpadded, a centred crop of twice the side is the same framing, and so is a scale of 2.
+    centred = cv2.resize(rgb, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+    by_scale = pipeline.predict(centred, crop=crop_for_scale(pipeline.view, 2.0))
+    assert by_scale.best.grasp.x == pytest.approx(2 * seen.best.grasp.x)
+    with pytest.raises(PipelineError, match="does not lie inside the 1440x1048 frame"):
+        pipeline.predict(big, crop=(1000, 0, 640))
+
+
+def test_crops_parse_from_text():
+    assert parse_crop("640") == 640 and parse_crop("10, 20, 300") == (10, 20, 300) and parse_crop(None) is None
+    for bad in ("big", "1,2", "1.5"):
+        with pytest.raises(PipelineError, match="expected SIDE or LEFT,TOP,SIDE"):
+            parse_crop(bad)
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,11 @@ A frame goes through the view the models trained on (the same fixed centre crop 
 never placed by labels), the segmenter finds the objects, and each object -- a connected component
 of the mask -- is whitened on its own and handed to the detector, so that the robot can ask for a
 grasp on one object among several. Grasps come back in the input frame's pixels. Objects outside
-the view's crop are not seen: the camera should frame the work area as the training images did.
+the view's crop are not seen.
+
+A camera other than the training one is framed with ``crop``: the square of the frame that shows
+what the training crop showed (the work area at the scale objects had in training), as a centred
+side or ``(left, top, side)``; :func:`crop_for_scale` turns "my pixels per training pixel" into it.
 
 A pipeline is loaded from the MLflow registry (``models:/maskgd@champion``, the bundle the evaluate
 stage registers), from a saved bundle folder, or from the training stages' checkpoints.
@@ -22,7 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from maskgd.augment import ViewConfig, view_image
+from maskgd.augment import Framing, ViewConfig, view_image
 from maskgd.data.images import to_tensor
 from maskgd.masks import whiten
 from maskgd.models.detector import ScoredGrasp, decode_detections
@@ -193,13 +197,21 @@ class Pipeline:
 
     @torch.no_grad()
     def predict(
-        self, rgb: np.ndarray, depth: np.ndarray | None = None, target: Target = "all", top_k: int = 5
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray | None = None,
+        target: Target = "all",
+        top_k: int = 5,
+        crop: Framing | None = None,
     ) -> Prediction:
         """Objects and grasps in an ``(H, W, 3)`` uint8 RGB image of any size (``depth`` in metres,
-        the same size, needed for RGD models)."""
+        the same size, needed for RGD models); ``crop`` frames another camera (see the module)."""
         rgb = _check_image(rgb, depth, self.view)
         height, width = rgb.shape[:2]
-        image, _, (left, top, side) = view_image(rgb, depth, self.view)
+        try:
+            image, _, (left, top, side) = view_image(rgb, depth, self.view, crop)
+        except ValueError as error:
+            raise PipelineError(str(error)) from None
         mask = self.segmenter.predict_masks(to_tensor(image)[None])[0].numpy()
         count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
         components = sorted(
@@ -238,6 +250,32 @@ class Pipeline:
         if not objects:
             note = "no object found"
         return Prediction(width, height, tuple(objects), note)
+
+
+def parse_crop(text: str | int | Sequence[int] | None) -> Framing | None:
+    """A framing from the command line or a request: ``SIDE`` or ``LEFT,TOP,SIDE`` (pixels)."""
+    if text is None or text == "":
+        return None
+    if isinstance(text, int) or (isinstance(text, Sequence) and not isinstance(text, str)):
+        values = [text] if isinstance(text, int) else list(text)
+    else:
+        try:
+            values = [int(v) for v in str(text).split(",")]
+        except ValueError:
+            values = []
+    if len(values) not in (1, 3) or any(int(v) != v for v in values):
+        raise PipelineError(f"crop {text!r}: expected SIDE or LEFT,TOP,SIDE in whole pixels")
+    return int(values[0]) if len(values) == 1 else tuple(int(v) for v in values)
+
+
+def crop_for_scale(view: ViewConfig, scale: float) -> int:
+    """The centred crop side for a camera that sees the table at ``scale`` of its pixels per pixel
+    of the training camera (2.0: objects twice as large in pixels as in training)."""
+    if not scale > 0:
+        raise PipelineError(f"scale {scale}: must be positive")
+    if view.crop is None:
+        raise PipelineError("this model trained on each frame's largest centred square: frame with a crop, not a scale")
+    return max(1, round(view.crop * scale))
 
 
 def _check_image(rgb, depth, view: ViewConfig) -> np.ndarray:

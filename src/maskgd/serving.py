@@ -2,8 +2,10 @@
 
 Served with ``mlflow models serve -m models:/maskgd@champion --env-manager local``, it answers
 ``POST /invocations`` with ``{"dataframe_records": [{"image": <base64 PNG or JPEG>, "target": "all",
-"depth": <base64 TIFF, optional>}]}``; each row's answer is :meth:`maskgd.pipeline.Prediction.to_dict`,
-or ``{"error": ...}`` for a row that cannot be read (the other rows are still answered).
+"depth": <base64 TIFF, optional>, "crop": "SIDE" or "LEFT,TOP,SIDE", optional}]}`` (``crop`` frames a
+camera other than the training one, as ``maskgd predict --crop``); each row's answer is
+:meth:`maskgd.pipeline.Prediction.to_dict`, or ``{"error": ...}`` for a row that cannot be read (the
+other rows are still answered).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import pandas as pd
 from mlflow.models import ModelSignature
 from mlflow.types import ColSpec, Schema
 
-from maskgd.pipeline import Pipeline, PipelineError, parse_target
+from maskgd.pipeline import Pipeline, PipelineError, parse_crop, parse_target
 
 SIGNATURE = ModelSignature(
     inputs=Schema(
@@ -27,6 +29,7 @@ SIGNATURE = ModelSignature(
             ColSpec("string", "image"),
             ColSpec("string", "target", required=False),
             ColSpec("string", "depth", required=False),
+            ColSpec("string", "crop", required=False),
         ]
     )
 )
@@ -68,11 +71,13 @@ class MaskGDModel(mlflow.pyfunc.PythonModel):
         answers = []
         for row in model_input.to_dict("records"):
             try:
-                depth = row.get("depth")
+                # A field some rows leave out comes back as NaN in the others' frame: only strings count.
+                depth, crop = row.get("depth"), row.get("crop")
                 prediction = self.pipeline.predict(
                     decode_image(row["image"]),
                     decode_image(depth, "depth") if isinstance(depth, str) and depth else None,
                     parse_target(row.get("target") or "all"),
+                    crop=parse_crop(crop if isinstance(crop, str) else None),
                 )
                 answers.append(prediction.to_dict())
             except PipelineError as error:
