@@ -4,20 +4,25 @@ Rows: Mask-GD with the segmenter's masks, Mask-GD with the true masks (the upper
 whole-image detector, and the principal-axis heuristic on the predicted and on the true masks; on the
 image-wise and object-wise tests, pooled, and on the background-shift set; each with its bootstrap
 interval and stricter readings of the metric. Multi-object scenes compare Mask-GD with the
-whole-image detector told the target too.
+whole-image detector told the target too. The segmenter's IoU is given per table family, and, zero-shot,
+the same rows on real frames (``evaluate.real_frames``) that no stage trained on.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import mlflow
 import numpy as np
 
+from maskgd.augment import make_view
 from maskgd.baselines import principal_axis_grasp
-from maskgd.data.images import read_mask, read_rgb, write_rgb
+from maskgd.data import DatasetError, read_dataset
+from maskgd.data.images import read_mask, read_rgb, to_tensor, write_rgb
 from maskgd.data.prepared import read_index
+from maskgd.data.synthetic import read_image_families
 from maskgd.evaluation import (
     angle_confusion,
     measure_latency,
@@ -66,6 +71,29 @@ def load_part(prepared: Path, segmented: Path, part: str) -> dict:
     }
 
 
+def load_real_frames(frames: dict, view, segmenter) -> dict:
+    """Real frames as a test part: each frame framed by ``frames["crop"]`` (the side of the square
+    that shows what the training crop showed), its true mask and grasps carried into the view, the
+    segmenter's mask predicted here."""
+    dataset = read_dataset(Path(frames["path"]).expanduser(), frames["format"])
+    framing = replace(view, crop=frames["crop"])
+    views = [make_view(s.rgb, None, s.mask, s.grasps, framing) for s in dataset if s.mask is not None]
+    predicted = [segmenter.predict_masks(to_tensor(v.image)[None])[0].numpy() for v in views]
+    return {
+        "truths": [v.grasps for v in views],
+        "images": [v.image for v in views],
+        "true_whitened": [whiten(v.image, v.mask) for v in views],
+        "whitened": [whiten(v.image, mask) for v, mask in zip(views, predicted, strict=True)],
+        "true_masks": [v.mask for v in views],
+        "predicted_masks": predicted,
+        "objects": sorted({s.object_id for s in dataset}),
+    }
+
+
+def mean_iou(predicted: list, true: list) -> float:
+    return round(float(np.mean([mask_iou(a, b) for a, b in zip(predicted, true, strict=True)])), 4)
+
+
 def main() -> None:
     params = load_params()
     name, _ = dataset_params(params)
@@ -92,6 +120,12 @@ def main() -> None:
     pooled: dict[str, list] = {}
     pooled_truths: list = []
     ious, examples, sweeps, confusion = [], {}, {}, []
+    families = {}
+    if (Path("data/raw") / name / "synthetic.json").exists():
+        families = read_image_families(Path("data/raw") / name)
+        synthetic = params["datasets"][name]["synthetic"]
+        metrics["training_families"] = list(synthetic["backgrounds"])
+    ious_by_family: dict[str, list[float]] = {}
     parts = [p for p in ("image_wise", "object_wise") if (prepared / f"test_{p}" / "index.json").exists()]
     for kind in parts:
         data = load_part(prepared, segmented, f"test_{kind}")
@@ -102,7 +136,11 @@ def main() -> None:
         for key, values in predictions.items():
             pooled.setdefault(key, []).extend(values)
         pooled_truths += data["truths"]
-        ious += [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+        part_ious = [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+        ious += part_ious
+        for record, iou in zip(data["records"], part_ious, strict=True):
+            if record.sample_id in families:
+                ious_by_family.setdefault(families[record.sample_id], []).append(iou)
         sweeps[kind] = {key: threshold_sweeps(predictions[key], data["truths"]) for key in ("maskgd", "whole_image")}
         confusion += angle_confusion(predictions["maskgd"], data["truths"], bins)
         best, worst = ranked_examples(predictions["maskgd"], data["truths"], stage["overlays"])
@@ -116,15 +154,32 @@ def main() -> None:
                 )
                 examples[f"{kind}_{label}_{rank}_{data['records'][i].key}.png"] = picture
     metrics["segmentation_iou"] = round(float(np.mean(ious)), 4)
+    if ious_by_family:
+        metrics["segmentation_iou_by_family"] = {
+            f: round(float(np.mean(v)), 4) for f, v in sorted(ious_by_family.items())
+        }
     metrics["pooled_test"] = score_methods(pooled, pooled_truths, seed)
 
     if (prepared / "background_shift" / "index.json").exists():
         data = load_part(prepared, segmented, "background_shift")
         metrics["background_shift"] = score_methods(predict_all(data), data["truths"], seed)
-        metrics["segmentation_iou_background_shift"] = round(
-            float(np.mean([mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)])),
-            4,
-        )
+        metrics["background_shift"]["family"] = split_params["background_shift"]
+        metrics["segmentation_iou_background_shift"] = mean_iou(data["predicted_masks"], data["true_masks"])
+
+    # Zero-shot on real frames: nothing trained on them; skipped, with the reason, where they are absent.
+    frames = stage["real_frames"]
+    if frames and frames.get("path"):
+        try:
+            data = load_real_frames(frames, deployable.view, segmenter)
+        except (DatasetError, FileNotFoundError, ValueError) as error:
+            metrics["real_frames"] = {"skipped": f"{frames['path']}: {error}"}
+        else:
+            metrics["real_frames"] = score_methods(predict_all(data), data["truths"], seed) | {
+                "segmentation_iou": mean_iou(data["predicted_masks"], data["true_masks"]),
+                "path": frames["path"],
+                "crop": frames["crop"],
+                "objects": len(data["objects"]),
+            }
 
     # The deployable pipeline on multi-object frames, each object the target in turn, beside the
     # whole-image detector told the target too: its best detection centred on the named object.

@@ -13,7 +13,7 @@ import yaml
 from maskgd.baselines import principal_axis_grasp
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
-from maskgd.data.synthetic import SyntheticConfig, generate
+from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
 from maskgd.evaluation import top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import top1_accuracy
@@ -34,6 +34,14 @@ def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
     assert split["protocol"] == "joint" and split["test"]["object_wise"] and split["train"]
     shifted = sorted(p.name for p in (project / "data/splits/synthetic/background_shift").rglob("pcd*r.png"))
     assert shifted == sorted(f"pcd{int(i):04d}r.png" for ids in split["test"].values() for i in ids)
+    # No training or validation frame stands on the held-out family; every shifted one does.
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    held_out = params["split"]["background_shift"]
+    trained_on = params["datasets"]["synthetic"]["synthetic"]["backgrounds"]
+    assert held_out not in trained_on
+    families = read_image_families(project / "data/raw/synthetic")
+    assert {families[i] for i in split["train"] + split["val"]} <= set(trained_on)
+    assert set(read_image_families(project / "data/splits/synthetic/background_shift").values()) == {held_out}
     assert len(list((project / "data/splits/synthetic/multi_object").rglob("pcd*objects.json"))) == 2
     train = json.loads((project / "data/prepared/synthetic/train/index.json").read_text())
     assert len(train) == 2 * len(split["train"])
@@ -55,6 +63,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     dvc(project, "repro", "evaluate")
     metrics = json.loads((project / "metrics/evaluate.json").read_text())
     methods = {"maskgd", "maskgd_gt_mask", "whole_image", "heuristic", "heuristic_gt_mask"}
+    assert metrics["background_shift"].pop("family") == "stone"
     for kind in ("image_wise", "object_wise", "pooled_test", "background_shift"):
         assert set(metrics[kind]) == methods | {"ci95", "strict", "images"}
         for method in methods:
@@ -77,6 +86,12 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     multi = metrics["multi_object"]
     assert set(multi) == {"maskgd", "whole_image", "whole_image_on_target", "ci95", "targets"} and multi["targets"] >= 4
     assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
+    assert set(metrics["segmentation_iou_by_family"]) <= set(metrics["training_families"])
+    real = metrics["real_frames"]
+    if JACQUARD_SAMPLES.exists():  # zero-shot: every real frame, each method's row, the mask's IoU
+        assert real["images"] == 28 and set(real) >= methods | {"segmentation_iou", "ci95"}
+    else:
+        assert "skipped" in real
     assert "Table III" in (project / "reports/evaluation.md").read_text()
     assert list((project / "reports/overlays").glob("*.png"))
     assert "evaluate.json" in dvc(project, "metrics", "show")
@@ -103,7 +118,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert float(training.data.params["lr"]) == lr
 
     # The promoted pipeline on images it never saw: a fresh synthetic seed, and real Jacquard frames.
-    generate(tmp_path / "fresh", SyntheticConfig(images=2, seed=123, backgrounds=1))
+    generate(tmp_path / "fresh", SyntheticConfig(images=2, seed=123, tables_per_family=1))
     images = sorted((tmp_path / "fresh").rglob("pcd*r.png"))
     if JACQUARD_SAMPLES.exists():
         images += sorted(JACQUARD_SAMPLES.rglob("*_RGB.png"))[:2]

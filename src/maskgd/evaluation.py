@@ -278,9 +278,11 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         lines += [
             "## Table III: change of background",
             "",
-            "The same test scenes before (both tests pooled) and after the background changes (ours: the other",
-            f"synthetic background family, {shift.get('images', 0)} images; the paper: trained on Jacquard, tested",
-            "on Cornell). Mask-GD with true masks shows how much of a drop is the segmenter's.",
+            "The same test scenes before (both tests pooled) and after the background changes (ours: the test",
+            f"scenes on `{shift.get('family', '?')}` tables, a family no training or validation view was drawn from,",
+            f"{shift.get('images', 0)} images; trained on: {', '.join(metrics.get('training_families', [])) or '?'};",
+            "the paper: trained on Jacquard, tested on Cornell). Mask-GD with true masks shows how much of a drop is",
+            "the segmenter's.",
             "",
             "| method | before | after | drop |",
             "|---|---|---|---|",
@@ -307,6 +309,34 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         ),
         "",
     ]
+    if "segmentation_iou_by_family" in metrics:
+        by_family = metrics["segmentation_iou_by_family"]
+        lines += [
+            "Segmentation IoU by table family (test views; `held out`: the background-shift views):",
+            "",
+            "| family | IoU |",
+            "|---|---|",
+            *(f"| {family} | {iou:.3f} |" for family, iou in by_family.items()),
+        ]
+        if "segmentation_iou_background_shift" in metrics:
+            family = shift.get("family", "?") if shift else "?"
+            lines.append(f"| {family} (held out) | {metrics['segmentation_iou_background_shift']:.3f} |")
+        lines.append("")
+    real = metrics.get("real_frames")
+    if real and "skipped" in real:
+        lines += [f"Real frames: skipped ({real['skipped']}).", ""]
+    elif real:
+        lines += [
+            "## Real frames, zero-shot",
+            "",
+            f"{real['images']} real frames of {real['objects']} objects (`{real['path']}`), none trained on, each",
+            f"framed by its centred {real['crop']}-pixel square. Segmentation IoU {real['segmentation_iou']:.3f}.",
+            "",
+            "| method | top-1 accuracy |",
+            "|---|---|",
+            *(f"| {label} | {_with_interval(real, key)} |" for key, label in METHODS),
+            "",
+        ]
     if "multi_object" in metrics:
         multi = metrics["multi_object"]
         lines += [
