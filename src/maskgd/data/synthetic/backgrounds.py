@@ -186,7 +186,7 @@ def place_distractors(
     above the table in metres, for the depth image."""
     x0, y0, x1, y1 = view
     placed = []
-    if rng.random() < 0.35:  # the board's edge: a straight line through the view, the floor beyond it
+    if rng.random() < 0.2:  # the board's edge: a straight line through the view, the floor beyond it
         angle = rng.uniform(0, 2 * np.pi)
         normal = np.array([np.cos(angle), np.sin(angle)])
         ys, xs = np.nonzero(keep_clear)
@@ -197,7 +197,7 @@ def place_distractors(
             floor = np.array(hsv_colour(rng, (0.0, 0.6), (0.1, 0.6)), dtype=np.float32)
             rgb[beyond] = floor * (0.85 + 0.3 * smooth_noise(rng, 30))[beyond][..., None]
             placed.append((beyond, FLOOR_DROP_M))
-    if rng.random() < 0.3:  # a box's corner, coming into view from outside it
+    if rng.random() < 0.15:  # a box's corner, coming into view from outside it
         corner = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
         side = rng.uniform(80, 200)
         box = place(
@@ -210,7 +210,7 @@ def place_distractors(
         if not (mask & keep_clear).any():
             rgb[mask] = np.array(hsv_colour(rng, (0.1, 0.7), (0.3, 0.9)), dtype=np.float32)
             placed.append((mask, BOX_HEIGHT_M))
-    if rng.random() < 0.3:  # a cable: a smooth curve across part of the view
+    if rng.random() < 0.15:  # a cable: a smooth curve across part of the view
         start = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
         heading, points = rng.uniform(0, 2 * np.pi), [start]
         for _ in range(30):

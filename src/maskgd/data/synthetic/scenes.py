@@ -143,7 +143,7 @@ def _paint(
 
     image, table_distractors = table
     scene = image.astype(np.float32)
-    if placed and camera.random() < 0.2:
+    if placed and camera.random() < 0.1:
         # A table close in colour to the object: its pattern kept, its colour the object's.
         shade = scene.mean(axis=-1, keepdims=True) / max(float(scene.mean()), 1.0)
         tint = np.asarray(placed[0][0].colour, dtype=np.float32) * camera.uniform(0.8, 1.25)
