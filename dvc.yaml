@@ -78,6 +78,8 @@ stages:
     deps:
       - pipelines/train_segmenter.py
       - src/maskgd/augment.py
+      - src/maskgd/masks.py
+      - src/maskgd/segment.py
       - src/maskgd/models/segmenter.py
       - src/maskgd/training
       - data/prepared/${dataset}
@@ -97,6 +99,7 @@ stages:
     deps:
       - pipelines/segment.py
       - src/maskgd/segment.py
+      - src/maskgd/masks.py
       - models/segmenter
       - data/prepared/${dataset}
     params:

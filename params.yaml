@@ -97,6 +97,9 @@ train_segmenter:
     deep_supervision: false
     pretrained: none        # none, imagenet (torchvision's cache), or a path to a state dict
     input_size: 96          # run at this size and up-sample the mask (null: the view's size)
+    # rgbh: RGB and the height above the table plane, from depth (objects stand on the table, whatever
+    # it looks like); rgb: colours only, for cameras without depth.
+    inputs: rgbh
   # Changes of look (masks unchanged) on every training view, drawn anew each epoch: what a table
   # family, light or camera the segmenter never saw may do (maskgd.augment.AppearanceConfig).
   appearance:

@@ -20,7 +20,7 @@ import numpy as np
 from maskgd.augment import make_view
 from maskgd.baselines import principal_axis_grasp
 from maskgd.data import DatasetError, read_dataset
-from maskgd.data.images import read_mask, read_rgb, to_tensor, write_rgb
+from maskgd.data.images import read_depth, read_mask, read_rgb, write_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import read_image_families
 from maskgd.evaluation import (
@@ -38,6 +38,7 @@ from maskgd.masks import mask_iou, whiten
 from maskgd.overlays import draw_grasps, mask_overlay
 from maskgd.pipeline import Pipeline, WholeView
 from maskgd.registry import record_and_promote
+from maskgd.segment import predict_masks
 from maskgd.serving import log_pipeline_model
 from maskgd.tracking import (
     GRASP,
@@ -59,11 +60,13 @@ REPORTS, PLOTS = Path("reports"), Path("plots")
 def load_part(prepared: Path, segmented: Path, part: str) -> dict:
     records = read_index(prepared / part)
     images = [read_rgb(prepared / part / "images" / f"{r.key}.png") for r in records]
+    depths = [read_depth(prepared / part / "depth" / f"{r.key}.tiff") if r.has_depth else None for r in records]
     masks = [read_mask(prepared / part / "masks" / f"{r.key}.png") for r in records]
     return {
         "records": records,
         "truths": [r.grasp_list for r in records],
         "images": images,
+        "depths": depths,
         "true_whitened": [whiten(image, mask) for image, mask in zip(images, masks, strict=True)],
         "whitened": [read_rgb(segmented / part / "images" / f"{r.key}.png") for r in records],
         "true_masks": masks,
@@ -77,8 +80,8 @@ def load_real_frames(frames: dict, view, segmenter) -> dict:
     segmenter's mask predicted here."""
     dataset = read_dataset(Path(frames["path"]).expanduser(), frames["format"])
     framing = replace(view, crop=frames["crop"])
-    views = [make_view(s.rgb, None, s.mask, s.grasps, framing) for s in dataset if s.mask is not None]
-    predicted = [segmenter.predict_masks(to_tensor(v.image)[None])[0].numpy() for v in views]
+    views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in dataset if s.mask is not None]
+    predicted = predict_masks(segmenter, [v.image for v in views], [v.depth for v in views])
     return {
         "truths": [v.grasps for v in views],
         "images": [v.image for v in views],
@@ -130,7 +133,8 @@ def main() -> None:
     for kind in parts:
         data = load_part(prepared, segmented, f"test_{kind}")
         if kind == parts[0]:
-            latency_images = data["images"][: stage["latency_images"]]  # timed below, once accuracy is done
+            # Timed below, once accuracy is done.
+            latency_views = data["images"][: stage["latency_images"]], data["depths"][: stage["latency_images"]]
         predictions = predict_all(data)
         metrics[kind] = score_methods(predictions, data["truths"], seed)
         for key, values in predictions.items():
@@ -194,7 +198,7 @@ def main() -> None:
         }
         metrics["multi_object"] = summarise(results, seed) | {"targets": len(results["maskgd"])}
 
-    latency = measure_latency(segmenter, maskgd, latency_images)
+    latency = measure_latency(segmenter, maskgd, *latency_views)
     metrics["latency_ms"] = {"segment": round(latency.segment_ms, 1), "detect": round(latency.detect_ms, 1)}
     metrics["fps"] = round(latency.fps, 2)
     write_json("metrics/evaluate.json", metrics)

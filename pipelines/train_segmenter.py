@@ -25,11 +25,17 @@ def main() -> None:
     L.seed_everything(stage["seed"], workers=True)
     prepared = Path("data/prepared") / name
     tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"}
+    inputs = stage["model"].get("inputs", "rgb")
     module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
     result = fit(
         module,
         SegmentationDataModule(
-            prepared, stage["batch_size"], stage["num_workers"], AppearanceConfig(**stage["appearance"]), stage["seed"]
+            prepared,
+            stage["batch_size"],
+            stage["num_workers"],
+            AppearanceConfig(**stage["appearance"]),
+            stage["seed"],
+            inputs,
         ),
         CHECKPOINTS,
         settings={"stage": stage, "trainer": params["trainer"], "data": tags},
@@ -41,7 +47,7 @@ def main() -> None:
     if not result.is_global_zero:  # DDP: the other ranks only train
         return
     best = load_trained(SegmenterLitModule, result.best_checkpoint).model
-    val = MaskDataset(prepared / "val")
+    val = MaskDataset(prepared / "val", inputs=inputs)
     with torch.no_grad():
         iou, dice = iou_and_dice(torch.cat([best(val[i][0][None]) > 0 for i in range(len(val))]), val.masks)
     version = register_pytorch_model(ROOT, result.run_id, best, SEGMENTER)

@@ -92,7 +92,7 @@ class OraclePipeline:
     def __init__(self, scenes_dir, wrong: bool = False):
         self.scenes_dir, self.wrong = scenes_dir, wrong
 
-    def predict(self, rgb, target="all", top_k=5):
+    def predict(self, rgb, depth=None, target="all", top_k=5):
         rgb_path = next(p for p in self.scenes_dir.rglob("pcd*r.png") if np.array_equal(read_rgb(p), rgb))
         instances, objects = read_scene_objects(rgb_path)
         if target == "all":  # everything: the objects' grasps, each scored by its object's order

@@ -17,13 +17,14 @@ import numpy as np
 import torch
 
 from maskgd.data.cornell import read_cornell
-from maskgd.data.images import read_rgb, to_tensor
+from maskgd.data.images import to_tensor
 from maskgd.data.synthetic import read_scene_objects
 from maskgd.grasp import Grasp, angle_difference, as_array, encode_angle
 from maskgd.masks import whiten
 from maskgd.metrics import bootstrap_interval, image_successes, jaccard_matrix, rectangle_match, top1_accuracy
 from maskgd.models.detector import top1
 from maskgd.models.segmenter import Segmenter
+from maskgd.segment import predict_masks
 
 if TYPE_CHECKING:
     from maskgd.pipeline import Pipeline
@@ -142,13 +143,17 @@ def target_successes(pipeline: Pipeline, scenes_dir: Path, on_target: bool = Fal
     ``on_target``: the top-1 among the pipeline's grasps whose centre lies on the named object (how
     a whole-image detector, which finds no objects, is told the target), from its ``top_k`` best."""
     successes = []
-    for entry in read_cornell(scenes_dir).entries:
-        rgb = read_rgb(entry.rgb_path)
+    dataset = read_cornell(scenes_dir)
+    for entry in dataset.entries:
+        sample = dataset.load(entry)
+        rgb, depth = sample.rgb, sample.depth
         instances, objects = read_scene_objects(entry.rgb_path)
+        # Told the target by where its grasps lie, the answer for every object comes from one prediction.
+        everything = pipeline.predict(rgb, depth, target="all", top_k=top_k) if on_target else None
         for placed in objects:
             own = instances == placed.instance
             if on_target:
-                prediction = pipeline.predict(rgb, target="all", top_k=top_k)
+                prediction = everything
                 on_object = [
                     g
                     for o in prediction.objects
@@ -157,7 +162,7 @@ def target_successes(pipeline: Pipeline, scenes_dir: Path, on_target: bool = Fal
                 ]
                 best = max(on_object, key=lambda g: g.score, default=None)
             else:
-                best = pipeline.predict(rgb, target=target_pixel(own), top_k=1).best
+                best = pipeline.predict(rgb, depth, target=target_pixel(own), top_k=1).best
             successes.append(best is not None and rectangle_match(best.grasp, placed.grasps))
     return successes
 
@@ -178,17 +183,23 @@ class Latency:
 
 @torch.no_grad()
 def measure_latency(
-    segmenter: Segmenter, detector: torch.nn.Module, images: Sequence[np.ndarray], warmup: int = 3
+    segmenter: Segmenter,
+    detector: torch.nn.Module,
+    images: Sequence[np.ndarray],
+    depths: Sequence[np.ndarray | None] | None = None,
+    warmup: int = 3,
 ) -> Latency:
-    """Per-image time of each stage at batch 1, after a warm-up: mask, whiten, detect."""
+    """Per-image time of each stage at batch 1, after a warm-up: mask (the height channel made from
+    the view's depth included, for a segmenter that reads it), whiten, detect."""
     segmenter.eval()
     detector.eval()
-    for image in images[:warmup]:
-        detector([to_tensor(whiten(image, segmenter.predict_masks(to_tensor(image)[None])[0].numpy()))])
+    depths = depths if depths is not None else [None] * len(images)
+    for image, depth in list(zip(images, depths, strict=True))[:warmup]:
+        detector([to_tensor(whiten(image, predict_masks(segmenter, [image], [depth])[0]))])
     segment_s = detect_s = 0.0
-    for image in images:
+    for image, depth in zip(images, depths, strict=True):
         start = time.perf_counter()
-        white = whiten(image, segmenter.predict_masks(to_tensor(image)[None])[0].numpy())
+        white = whiten(image, predict_masks(segmenter, [image], [depth])[0])
         middle = time.perf_counter()
         detector([to_tensor(white)])
         segment_s += middle - start

@@ -31,6 +31,7 @@ from maskgd.data.images import to_tensor
 from maskgd.masks import whiten
 from maskgd.models.detector import ScoredGrasp, decode_detections
 from maskgd.models.segmenter import Segmenter
+from maskgd.segment import predict_masks, reads_height
 
 BUNDLE = "pipeline.json"
 # "all", "largest", an object's index, or a pixel (x, y) of the input image on the object.
@@ -205,14 +206,17 @@ class Pipeline:
         crop: Framing | None = None,
     ) -> Prediction:
         """Objects and grasps in an ``(H, W, 3)`` uint8 RGB image of any size (``depth`` in metres,
-        the same size, needed for RGD models); ``crop`` frames another camera (see the module)."""
+        the same size, needed for RGD models and for a segmenter that reads height); ``crop``
+        frames another camera (see the module)."""
         rgb = _check_image(rgb, depth, self.view)
+        if depth is None and reads_height(self.segmenter):
+            raise PipelineError("this segmenter reads height above the table: give the depth map too")
         height, width = rgb.shape[:2]
         try:
-            image, _, (left, top, side) = view_image(rgb, depth, self.view, crop)
+            image, view_depth, (left, top, side) = view_image(rgb, depth, self.view, crop)
         except ValueError as error:
             raise PipelineError(str(error)) from None
-        mask = self.segmenter.predict_masks(to_tensor(image)[None])[0].numpy()
+        mask = predict_masks(self.segmenter, [image], [view_depth])[0]
         count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
         components = sorted(
             (i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= self.min_object_area),

@@ -1,4 +1,4 @@
-"""Stage 1 at inference: masks from the trained segmenter, and the whitened images stage 2 reads."""
+"""Stage 1 at inference: the segmenter's input, its masks, and the whitened images stage 2 reads."""
 
 from __future__ import annotations
 
@@ -8,19 +8,49 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from maskgd.data.images import write_mask, write_rgb
+from maskgd.data.images import to_tensor, write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
-from maskgd.masks import mask_iou, whiten
+from maskgd.masks import mask_iou, table_height, whiten
 from maskgd.models.segmenter import Segmenter
+
+# Height above the table that the height channel's 1.0 stands for (taller is clipped).
+HEIGHT_SCALE_M = 0.1
+
+
+def height_channel(depth: np.ndarray) -> np.ndarray:
+    """Height above the fitted table plane, ``depth`` in metres, scaled by :data:`HEIGHT_SCALE_M` and
+    clipped to -1..1 (float32). Relative to the table, it does not depend on how far the camera is."""
+    return np.clip(table_height(depth) / HEIGHT_SCALE_M, -1.0, 1.0).astype(np.float32)
+
+
+def reads_height(model: torch.nn.Module) -> bool:
+    """Whether ``model`` takes the height channel (a segmenter without a config reads RGB)."""
+    return getattr(getattr(model, "config", None), "inputs", "rgb") == "rgbh"
+
+
+def segmenter_input(model: torch.nn.Module, image: np.ndarray, depth: np.ndarray | None) -> torch.Tensor:
+    """The ``(C, H, W)`` tensor ``model`` reads for a view: its colours, and the height channel where
+    the model takes it (which needs the view's depth)."""
+    colours = to_tensor(image)
+    if not reads_height(model):
+        return colours
+    if depth is None:
+        raise ValueError("this segmenter reads height above the table: it needs the depth image")
+    return torch.cat([colours, torch.from_numpy(height_channel(depth))[None]])
 
 
 @torch.no_grad()
-def predict_masks(model: Segmenter, images: list[np.ndarray], batch_size: int = 16) -> list[np.ndarray]:
-    """Boolean masks for uint8 images of one size, ``batch_size`` at a time."""
+def predict_masks(
+    model: Segmenter, images: list[np.ndarray], depths: list[np.ndarray | None] | None = None, batch_size: int = 16
+) -> list[np.ndarray]:
+    """Boolean masks for uint8 views of one size (with their depth, for a model that reads height),
+    ``batch_size`` at a time."""
     model.eval()
+    depths = depths if depths is not None else [None] * len(images)
     masks = []
     for start in range(0, len(images), batch_size):
-        batch = torch.from_numpy(np.stack(images[start : start + batch_size])).permute(0, 3, 1, 2).float() / 255.0
+        pairs = zip(images[start : start + batch_size], depths[start : start + batch_size], strict=True)
+        batch = torch.stack([segmenter_input(model, image, depth) for image, depth in pairs])
         masks.extend(model.predict_masks(batch).numpy())
     return masks
 
@@ -34,7 +64,7 @@ def segment_part(model: Segmenter, part_dir: Path, out_dir: Path, batch_size: in
     for start in range(0, len(records), 256):  # bounded memory on large parts
         chunk = records[start : start + 256]
         views = [read_view(part_dir, record) for record in chunk]
-        predicted = predict_masks(model, [view.image for view in views], batch_size)
+        predicted = predict_masks(model, [view.image for view in views], [view.depth for view in views], batch_size)
         for record, view, mask in zip(chunk, views, predicted, strict=True):
             write_rgb(out_dir / "images" / f"{record.key}.png", whiten(view.image, mask))
             write_mask(out_dir / "masks" / f"{record.key}.png", mask)

@@ -6,6 +6,10 @@ channels for a CPU-sized model; only ``width=1`` can take ImageNet weights. The 
 nested dense skip pathway of U-Net++: node ``X[i][j]`` sees every earlier node of its level and the
 up-sampled node below. With deep supervision every top node ``X[0][1..4]`` has a head and training
 averages their losses; prediction uses the last.
+
+``inputs``: ``rgb``, or ``rgbh`` with a fourth channel, the height above the table plane that a depth
+camera gives (:func:`maskgd.segment.height_channel`): the object stands on the table whatever the
+table looks like, which is what lets a small model find it on tables it never saw.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ ENCODERS = {"vgg11": ("A", VGG11_Weights.IMAGENET1K_V1), "vgg16": ("D", VGG16_We
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 LEVELS = 5  # encoder blocks: four down-samplings
+INPUTS = {"rgb": 3, "rgbh": 4}  # input kind: channels
 
 
 @dataclass(frozen=True)
@@ -34,9 +39,12 @@ class SegmenterConfig:
     deep_supervision: bool = False
     pretrained: str = "none"
     input_size: int | None = None
+    inputs: str = "rgb"
     """Run at this size (longer side) and up-sample the logits back: a CPU-sized model's trade."""
 
     def __post_init__(self) -> None:
+        if self.inputs not in INPUTS:
+            raise ValueError(f"inputs must be one of {sorted(INPUTS)}, got {self.inputs!r}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
         if len(self.decoder_channels) != LEVELS - 1:
@@ -48,10 +56,12 @@ class SegmenterConfig:
 class VGGEncoder(nn.Module):
     """torchvision's VGG ``features`` split at its max-pools into five blocks (stride 1 .. 16)."""
 
-    def __init__(self, name: str, width: float = 1.0) -> None:
+    def __init__(self, name: str, width: float = 1.0, in_channels: int = 3) -> None:
         super().__init__()
         cfg = [c if c == "M" else max(8, int(round(c * width))) for c in cfgs[ENCODERS[name][0]]]
         self.features = make_layers(cfg, batch_norm=False)
+        if in_channels != 3:  # torchvision's VGG reads RGB: its first convolution, widened
+            self.features[0] = nn.Conv2d(in_channels, cfg[0], kernel_size=3, padding=1)
         pools = [i for i, layer in enumerate(self.features) if isinstance(layer, nn.MaxPool2d)]
         # Block k starts after pool k-1 (the pool belongs to the block it feeds); the last pool is unused.
         self.bounds = list(zip([0, *pools[:-1]], pools, strict=True))
@@ -105,22 +115,29 @@ class UNetPlusPlusDecoder(nn.Module):
 
 
 class Segmenter(nn.Module):
-    """Binary object segmentation: 0-1 RGB in, one logit per pixel out (any input size)."""
+    """Binary object segmentation: 0-1 RGB (and the height channel, for ``rgbh``) in, one logit per
+    pixel out (any input size)."""
 
     def __init__(self, config: SegmenterConfig = SegmenterConfig(), initial_weights: bool = True) -> None:
         super().__init__()
         self.config = config
-        self.encoder = VGGEncoder(config.encoder, config.width)
+        channels = INPUTS[config.inputs]
+        self.encoder = VGGEncoder(config.encoder, config.width, channels)
         # initial_weights=False: a checkpoint's trained weights come next, the pretrained ones are not needed.
         state = load_weights(config.pretrained, ENCODERS[config.encoder][1]) if initial_weights else None
         if state is not None:
             features = {k.removeprefix("features."): v for k, v in state.items() if k.startswith("features.")}
+            if channels != 3:  # ImageNet's RGB filters, and zeros for the height until training moves them
+                rgb = features["0.weight"]
+                features["0.weight"] = torch.cat([rgb, rgb.new_zeros(rgb.shape[0], channels - 3, *rgb.shape[2:])], 1)
             apply_weights(self.encoder.features, features, config.pretrained)
         self.decoder = UNetPlusPlusDecoder(self.encoder.channels, config.decoder_channels)
         heads = LEVELS - 1 if config.deep_supervision else 1
         self.heads = nn.ModuleList(nn.Conv2d(self.decoder.out_channels, 1, 1) for _ in range(heads))
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        # The height channel is already scaled (-1 to 1): only the colours get ImageNet's statistics.
+        mean, std = (*IMAGENET_MEAN, 0.0)[:channels], (*IMAGENET_STD, 1.0)[:channels]
+        self.register_buffer("mean", torch.tensor(mean).view(1, channels, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(std).view(1, channels, 1, 1), persistent=False)
 
     def forward_all(self, images: torch.Tensor) -> list[torch.Tensor]:
         """Logits ``(B, 1, H, W)`` of every head (one, or four with deep supervision)."""

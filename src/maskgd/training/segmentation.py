@@ -15,6 +15,7 @@ from maskgd.augment import AppearanceConfig, build_appearance_augmenter
 from maskgd.data.prepared import read_index, read_view
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
+from maskgd.segment import height_channel
 from maskgd.training.run import log_epoch_overlay, to_uint8_image
 
 
@@ -23,15 +24,24 @@ class MaskDataset(Dataset):
 
     With ``appearance``, every image is changed in look (not in geometry) as it is read; the change
     is seeded by ``(seed, epoch, index)``, so it does not depend on the order, the workers or a
-    resumed run (the module sets the epoch).
+    resumed run (the module sets the epoch). ``inputs="rgbh"`` adds the height channel, computed
+    once from each view's depth.
     """
 
-    def __init__(self, part_dir: Path, appearance: AppearanceConfig | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, part_dir: Path, appearance: AppearanceConfig | None = None, seed: int = 0, inputs: str = "rgb"
+    ) -> None:
         records = read_index(part_dir)
         views = [read_view(part_dir, record) for record in records]
         self.keys = [record.key for record in records]
         self.images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).contiguous()
         self.masks = torch.from_numpy(np.stack([v.mask for v in views]))[:, None]
+        self.heights = None
+        if inputs == "rgbh":
+            missing = [record.key for record, view in zip(records, views, strict=True) if view.depth is None]
+            if missing:
+                raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for rgbh input")
+            self.heights = torch.from_numpy(np.stack([height_channel(v.depth) for v in views]))[:, None]
         changes = appearance is not None and appearance != AppearanceConfig()
         self.augmenter = build_appearance_augmenter(appearance) if changes else None
         self.seed, self.epoch = seed, 0
@@ -45,7 +55,10 @@ class MaskDataset(Dataset):
             self.augmenter.set_random_seed(zlib.crc32(f"{self.seed}:{self.epoch}:{index}".encode()))
             changed = self.augmenter(image=np.ascontiguousarray(image.permute(1, 2, 0).numpy()))["image"]
             image = torch.from_numpy(changed).permute(2, 0, 1)
-        return image.float() / 255.0, self.masks[index].float()
+        image = image.float() / 255.0
+        if self.heights is not None:
+            image = torch.cat([image, self.heights[index]])
+        return image, self.masks[index].float()
 
 
 class SegmentationDataModule(L.LightningDataModule):
@@ -58,16 +71,17 @@ class SegmentationDataModule(L.LightningDataModule):
         num_workers: int = 0,
         appearance: AppearanceConfig | None = None,
         seed: int = 0,
+        inputs: str = "rgb",
     ) -> None:
         super().__init__()
         self.prepared_dir = Path(prepared_dir)
         self.batch_size = batch_size
         self.num_workers = num_workers
-        self.appearance, self.seed = appearance, seed
+        self.appearance, self.seed, self.inputs = appearance, seed, inputs
 
     def setup(self, stage: str | None = None) -> None:
-        self.train_set = MaskDataset(self.prepared_dir / "train", self.appearance, self.seed)
-        self.val_set = MaskDataset(self.prepared_dir / "val")
+        self.train_set = MaskDataset(self.prepared_dir / "train", self.appearance, self.seed, self.inputs)
+        self.val_set = MaskDataset(self.prepared_dir / "val", inputs=self.inputs)
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(self.train_set, self.batch_size, shuffle=True, num_workers=self.num_workers, drop_last=True)
@@ -158,7 +172,7 @@ class SegmenterLitModule(L.LightningModule):
             self,
             lambda: np.concatenate(
                 [
-                    mask_overlay(to_uint8_image(image), true[0].cpu().numpy() > 0, pred[0].cpu().numpy())
+                    mask_overlay(to_uint8_image(image[:3]), true[0].cpu().numpy() > 0, pred[0].cpu().numpy())
                     for image, true, pred in zip(images, masks, predicted, strict=True)
                 ],
                 axis=1,
