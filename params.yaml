@@ -113,7 +113,7 @@ train_segmenter:
     jpeg: 0.2
     grey: 0.1
   max_epochs: 4
-  batch_size: 16
+  batch_size: 8           # 8, not 16: twice the steps in the same epochs, what the segmenter needs most
   lr: 0.003
   weight_decay: 0.0001
   seed: 0

@@ -1,4 +1,5 @@
-"""Synthetic dataset generation throughput (target: 1,000 images in under a minute here)."""
+"""Synthetic dataset generation throughput (target: 1,000 images in under a minute here): each table
+family alone, and the default's six training families drawn together."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from maskgd.data.synthetic import SyntheticConfig, generate
+from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate
 
 from common import context
 
@@ -17,20 +18,21 @@ from common import context
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--images", type=int, default=1000)
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--workers", type=int, nargs="+", default=[2])
     args = parser.parse_args()
     results = []
-    for background in ("plain", "clutter"):
+    default = tuple(family for family in BACKGROUND_FAMILIES if family != "stone")
+    for backgrounds in [default, *((family,) for family in BACKGROUND_FAMILIES)]:
         for workers in args.workers:
             out = Path(tempfile.mkdtemp()) / "synthetic"
             start = time.perf_counter()
-            generate(out, SyntheticConfig(images=args.images, background=background, workers=workers))
+            generate(out, SyntheticConfig(images=args.images, backgrounds=backgrounds, workers=workers))
             seconds = time.perf_counter() - start
             size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
             shutil.rmtree(out.parent)
             results.append(
                 {
-                    "background": background,
+                    "backgrounds": ",".join(backgrounds),
                     "workers": workers,
                     "images": args.images,
                     "seconds": round(seconds, 1),

@@ -10,6 +10,7 @@ train_segmenter.model.width: 1.0
 train_segmenter.model.decoder_channels: [32, 64, 128, 256]
 train_segmenter.model.pretrained: imagenet
 train_segmenter.model.input_size: null
+train_segmenter.model.inputs: rgb      # the paper segments colour images; rgbh adds height from depth
 train_segmenter.max_epochs: 20
 train_segmenter.num_workers: 8
 train_grasp.model.depth: 101

@@ -127,6 +127,11 @@ def test_bad_input_is_refused_with_a_reason(pipeline):
     rgd = Pipeline(ForegroundSegmenter(), pipeline.detector, ViewConfig(input="rgd"), 19)
     with pytest.raises(PipelineError, match="RGD"):
         rgd.predict(rgb)
+    height_reading = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh"))
+    with pytest.raises(PipelineError, match="reads height above the table: give the depth map"):
+        Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb)
+    depth = np.full((480, 640), 0.7, np.float32)
+    assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, depth).width == 640
 
 
 def test_any_frame_size_works(pipeline):

@@ -1,13 +1,16 @@
+from dataclasses import replace
+
 import mlflow
 import numpy as np
 import pytest
 import torch
 from torchvision.models import vgg11
 
+from maskgd.augment import AppearanceConfig
 from maskgd.masks import whiten
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.models.weights import WeightsError
-from maskgd.segment import predict_masks
+from maskgd.segment import height_channel, predict_masks, segmenter_input
 from maskgd.tracking import SEGMENTER, make_logger, register_pytorch_model, use_store
 from maskgd.training.run import TrainerConfig, fit
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule
@@ -51,6 +54,53 @@ def test_encoder_weights_from_a_local_file(tmp_path):
         Segmenter(SegmenterConfig(encoder="vgg11", pretrained=str(tmp_path / "wrong.pth")))
     with pytest.raises(ValueError, match="width 1.0"):
         SegmenterConfig(encoder="vgg11", width=0.5, pretrained="imagenet")
+
+
+def test_the_height_channel_is_relative_to_the_table_whatever_the_camera_distance():
+    rows, cols = np.mgrid[0:120, 0:160]
+    table = 0.7 + 0.0003 * rows + 0.0001 * cols  # a tilted table, 70 cm away
+    depth = table.copy()
+    depth[40:70, 60:100] -= 0.05  # an object 5 cm tall
+    depth[100:, :30] += 0.3  # the floor beyond the board's edge
+    height = height_channel(depth)
+    assert height.dtype == np.float32 and height.shape == depth.shape
+    np.testing.assert_allclose(height[40:70, 60:100], 0.5, atol=1e-3)
+    assert np.abs(height[:30, 110:]).max() < 1e-3 and (height[100:, :30] == -1).all()
+    np.testing.assert_allclose(height_channel(depth + 0.6), height, atol=1e-3)  # a camera 60 cm higher
+
+
+def test_a_height_reading_segmenter_takes_four_channels_and_imagenet_weights_for_three(tmp_path):
+    model = Segmenter(SegmenterConfig(**TINY, inputs="rgbh")).eval()
+    with torch.no_grad():
+        assert model(torch.rand(2, 4, 64, 64)).shape == (2, 1, 64, 64)
+    reference = {k: v for k, v in vgg11().state_dict().items() if k.startswith("features.")}
+    torch.save(reference, tmp_path / "vgg11.pth")
+    config = SegmenterConfig(
+        encoder="vgg11", width=1.0, decoder_channels=(8, 8, 16, 16), pretrained=str(tmp_path / "vgg11.pth")
+    )
+    first = Segmenter(replace(config, inputs="rgbh")).encoder.features[0].weight
+    torch.testing.assert_close(first[:, :3], reference["features.0.weight"])
+    assert (first[:, 3] == 0).all()
+    with pytest.raises(ValueError, match="inputs must be one of"):
+        SegmenterConfig(inputs="depth")
+    image = np.zeros((32, 32, 3), np.uint8)
+    assert segmenter_input(model, image, np.full((32, 32), 0.7, np.float32)).shape == (4, 32, 32)
+    with pytest.raises(ValueError, match="needs the depth image"):
+        segmenter_input(model, image, None)
+
+
+def test_appearance_changes_are_seeded_per_view_and_epoch_and_leave_masks_and_height(prepared_root):
+    appearance = AppearanceConfig(hue=40, saturation=0.3, brightness=0.3, contrast=0.3, gamma=0.3, noise=0.5)
+    plain = MaskDataset(prepared_root / "train", inputs="rgbh")
+    changed = MaskDataset(prepared_root / "train", appearance, seed=3, inputs="rgbh")
+    again = MaskDataset(prepared_root / "train", appearance, seed=3, inputs="rgbh")
+    image, mask = changed[1]
+    assert image.shape[0] == 4 and not torch.equal(image[:3], plain[1][0][:3])
+    torch.testing.assert_close(image[3], plain[1][0][3])  # the height channel is not an appearance
+    assert torch.equal(mask, plain[1][1])
+    assert torch.equal(again[1][0], image)  # the same view, epoch and seed: the same change
+    changed.epoch = 1
+    assert not torch.equal(changed[1][0], image)
 
 
 def test_whitening_paints_only_the_background():

@@ -177,7 +177,7 @@ def test_scene_content_is_plausible(synthetic_root):
     sample = read_cornell(synthetic_root)[0]
     object_depth = np.median(sample.depth[sample.mask])
     table_depth = np.median(sample.depth[~sample.mask])
-    assert 0.02 <= table_depth - object_depth <= 0.08  # objects stand 2-8 cm above the table
+    assert 0.01 <= table_depth - object_depth <= 0.08  # objects stand 1-8 cm above the table
     assert sample.rgb[sample.mask].mean(axis=0).max() < 250  # never pure white: that means background
     # The empty-table image matches the scene away from the object, once its light is matched as a
     # real background shot at another moment would have to be (and most of it: a cable, a box or the

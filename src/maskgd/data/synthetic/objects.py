@@ -138,7 +138,7 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
         colour=colour,
         second_colour=hsv_colour(rng, (0.2, 1.0), (0.2, 0.8)),
         texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
-        height_m=float(rng.uniform(0.02, 0.08)),
+        height_m=float(rng.uniform(0.01, 0.08)),  # from a flat phone to a mug
     )
 
 
