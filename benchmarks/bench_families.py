@@ -47,9 +47,9 @@ def main() -> None:
             white = read_rgb(segmented / part / "images" / f"{record.key}.png")
             truths = [record.grasp_list]
             rows = successes.setdefault(family, {"maskgd": [], "maskgd_gt_mask": [], "whole_image": []})
-            rows["maskgd"] += image_successes(top1_predictions(maskgd, [white], bins), truths)
-            rows["maskgd_gt_mask"] += image_successes(top1_predictions(maskgd, [true_white], bins), truths)
-            rows["whole_image"] += image_successes(top1_predictions(whole, [image], bins), truths)
+            rows["maskgd"].extend(image_successes(top1_predictions(maskgd, [white], bins), truths))
+            rows["maskgd_gt_mask"].extend(image_successes(top1_predictions(maskgd, [true_white], bins), truths))
+            rows["whole_image"].extend(image_successes(top1_predictions(whole, [image], bins), truths))
     results = {family: summarise(rows) | {"images": len(rows["maskgd"])} for family, rows in sorted(successes.items())}
     print(
         json.dumps(
