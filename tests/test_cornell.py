@@ -107,7 +107,7 @@ def test_depth_of_another_size_names_the_file(cornell_copy):
 
 
 def test_depth_falls_back_to_the_point_cloud(tmp_path):
-    config = SyntheticConfig(images=2, images_per_object=1, seed=3, backgrounds=1)
+    config = SyntheticConfig(images=2, images_per_object=1, seed=3, tables_per_family=1)
     generate(tmp_path / "tiff", config)
     generate(tmp_path / "pcd", SyntheticConfig(**{**config.__dict__, "depth_format": "pcd"}))
     from_tiff, from_cloud = read_cornell(tmp_path / "tiff"), read_cornell(tmp_path / "pcd")

@@ -122,7 +122,10 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     images = sorted((tmp_path / "fresh").rglob("pcd*r.png"))
     if JACQUARD_SAMPLES.exists():
         images += sorted(JACQUARD_SAMPLES.rglob("*_RGB.png"))[:2]
+    # The default segmenter reads height above the table: each frame's depth map beside it.
+    depths = [p.with_name(p.name.replace("r.png", "d.tiff").replace("_RGB.png", "_perfect_depth.tiff")) for p in images]
     maskgd = [str(Path(sys.executable).parent / "maskgd"), "predict", *map(str, images), "--root", str(project)]
+    maskgd += ["--depth", *map(str, depths)]
     run([*maskgd, "--out", str(tmp_path / "grasps.json"), "--overlay", str(tmp_path / "overlays")], project)
     answers = json.loads((tmp_path / "grasps.json").read_text())["images"]
     assert [a["image"] for a in answers] == [str(p) for p in images] and not any("error" in a for a in answers)

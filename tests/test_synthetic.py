@@ -97,7 +97,7 @@ def test_scenes_are_drawn_from_the_configured_families_only(tmp_path):
 
 
 def test_distractors_in_view_keep_clear_of_the_object_and_its_grasps():
-    config = SyntheticConfig(images=40, backgrounds=("plain",))
+    config = SyntheticConfig(images=80, backgrounds=("plain",))
     tables = make_tables(config)
     seen = 0
     for index in range(config.images):
@@ -106,7 +106,7 @@ def test_distractors_in_view_keep_clear_of_the_object_and_its_grasps():
         seen += off_table[80:400, 160:480].sum() > 200
         grasps = fill([g.corners() for g in scene.grasps])
         assert not (off_table & grasps).any(), f"scene {index}: a distractor under a grasp"
-    assert seen >= 10  # about half the scenes have a board edge, a box or a cable in view
+    assert seen >= 12  # about a third of the scenes have a board edge, a box or a cable in view
 
 
 def test_grasps_are_geometrically_valid(synthetic_root):
