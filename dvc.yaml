@@ -73,10 +73,32 @@ stages:
     outs:
       - data/prepared/${dataset}
 
+  # What the training stages start from (init_from). An alias can move under an unchanged
+  # params.yaml, so this runs on every repro (seconds); a training stage re-runs only when its
+  # resolved parent changed.
+  resolve_parents:
+    cmd: python pipelines/resolve_parents.py
+    always_changed: true
+    deps:
+      - pipelines/resolve_parents.py
+      - src/maskgd/lineage.py
+    params:
+      - train_segmenter.init_from
+      - train_grasp.init_from
+    outs:
+      - models/parents/segmenter.json:
+          cache: false
+      - models/parents/grasp.json:
+          cache: false
+      - models/parents/grasp_whole_image.json:
+          cache: false
+
   train_segmenter:
     cmd: python pipelines/train_segmenter.py
     deps:
       - pipelines/train_segmenter.py
+      - models/parents/segmenter.json
+      - src/maskgd/lineage.py
       - src/maskgd/augment.py
       - src/maskgd/masks.py
       - src/maskgd/segment.py
@@ -115,6 +137,8 @@ stages:
     cmd: python pipelines/train_grasp.py maskgd
     deps:
       - pipelines/train_grasp.py
+      - models/parents/grasp.json
+      - src/maskgd/lineage.py
       - src/maskgd/models/detector.py
       - src/maskgd/training
       - data/prepared/${dataset}
@@ -133,6 +157,8 @@ stages:
     cmd: python pipelines/train_grasp.py whole_image
     deps:
       - pipelines/train_grasp.py
+      - models/parents/grasp_whole_image.json
+      - src/maskgd/lineage.py
       - src/maskgd/models/detector.py
       - src/maskgd/training
       - data/prepared/${dataset}

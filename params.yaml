@@ -112,6 +112,11 @@ train_segmenter:
     noise: 0.3
     jpeg: 0.2
     grey: 0.1
+  # Fine-tuning: start from a registered version (models:/maskgd-segmenter@champion,
+  # models:/maskgd-segmenter/3) or a checkpoint (a .ckpt, or a folder holding best.ckpt); none: from
+  # scratch. The resolve_parents stage fixes an alias to its version (profiles/finetune.yaml).
+  init_from: none
+  freeze_epochs: 0        # the encoder stays frozen for the first N epochs (fine-tuning)
   max_epochs: 4
   batch_size: 8           # 8, not 16: twice the steps in the same epochs, what the segmenter needs most
   lr: 0.003
@@ -139,6 +144,12 @@ train_grasp:
     nms_thresh: 0.3
     detections_per_img: 10
   whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)
+  # Fine-tuning, per detector: as train_segmenter.init_from (models:/maskgd-grasp@champion,
+  # models:/maskgd-grasp-whole-image/2, a checkpoint); the backbone frozen for the first N epochs.
+  init_from:
+    maskgd: none
+    whole_image: none
+  freeze_epochs: 0
   loss_weights: {loss_objectness: 1.0, loss_rpn_box_reg: 1.0, loss_classifier: 1.0, loss_box_reg: 1.0}
   optimizer: adamw
   lr: 0.001

@@ -12,6 +12,9 @@ import yaml
 # says where the repository is in DVC_ROOT.
 ROOT = Path(os.environ.get("DVC_ROOT", Path.cwd())).resolve()
 
+# What each training stage starts from, as the resolve_parents stage fixed it.
+PARENTS = Path("models/parents")
+
 
 def load_params() -> dict:
     """params.yaml of the working copy the stage runs in (it differs from ROOT's in experiments)."""

@@ -3,6 +3,10 @@
 `python pipelines/train_grasp.py maskgd` trains Mask-GD's stage 2 (on whitened views, selected on
 views whitened by the trained segmenter); `... whole_image` trains the same detector the same way on
 the original views: the "traditional" baseline of the paper's Table III.
+
+With ``init_from.<variant>`` (resolved by the resolve_parents stage) a detector starts from the
+parent's weights, the backbone frozen for the first ``freeze_epochs``, and the run and the
+registered version name the parent.
 """
 
 from __future__ import annotations
@@ -16,12 +20,13 @@ import lightning as L
 
 from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
+from maskgd.lineage import load_parent, parent_state, read_parent
 from maskgd.metrics import top1_accuracy
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
-from maskgd.training.run import TrainerConfig, fit, load_trained
+from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
 
-from common import ROOT, dataset_params, load_params, write_json
+from common import PARENTS, ROOT, dataset_params, load_params, write_json
 
 VARIANTS = {
     # name: (registered model, checkpoint folder, whitening for training, for validation)
@@ -43,7 +48,9 @@ def main() -> None:
 
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
     data_paths = [str(prepared)] + ([str(segmented)] if variant == "maskgd" else [])
-    tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"}
+    parent = read_parent(PARENTS / f"{checkpoints.name}.json")
+    lineage = parent.tags() if parent else {}
+    tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"} | lineage
     bins = stage["model"]["angle_bins"]
     datamodule = GraspDataModule(
         prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"], stage["num_workers"]
@@ -57,16 +64,19 @@ def main() -> None:
         warmup_steps=stage["warmup_steps"],
         loss_weights=stage["loss_weights"],
     )
+    if parent:
+        load_parent(module.model, parent_state(parent, use_store(ROOT)), parent.uri)
     result = fit(
         module,
         datamodule,
         checkpoints,
-        settings={"variant": variant, "stage": stage, "trainer": params["trainer"], "data": tags},
+        settings={"variant": variant, "stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},
         trainer_config=TrainerConfig(**params["trainer"]),
         max_epochs=stage["max_epochs"],
         monitor="val/accuracy",
         make_logger=lambda run_id: make_logger(ROOT, registered, f"{name}-{variant}", tags, run_id),
         val_check_interval=stage["val_check_interval"],
+        callbacks=(FreezeFirstEpochs("model.backbone", stage["freeze_epochs"]),),
     )
     if not result.is_global_zero:  # DDP: the other ranks only train
         return
@@ -74,7 +84,7 @@ def main() -> None:
     val = datamodule.val_set
     predictions = top1_predictions(best.model, [image.permute(1, 2, 0).numpy() for image in val.images], bins)
     accuracy = top1_accuracy(predictions, val.grasps)
-    version = register_pytorch_model(ROOT, result.run_id, best.model, registered)
+    version = register_pytorch_model(ROOT, result.run_id, best.model, registered, lineage)
     metrics = {
         "val_accuracy": round(accuracy.accuracy, 4),
         "val_images": accuracy.total,
@@ -84,6 +94,7 @@ def main() -> None:
         "resumed": result.resumed,
         "mlflow_run_id": result.run_id,
         "registered_version": version.version,
+        "parent": parent.uri if parent else None,
     }
     write_json(f"metrics/train_grasp_{variant}.json", metrics)
     print(json.dumps(metrics, indent=2))

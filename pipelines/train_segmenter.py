@@ -1,4 +1,8 @@
-"""Stage train_segmenter: U-Net++ on the prepared training views, tracked and registered in MLflow."""
+"""Stage train_segmenter: U-Net++ on the prepared training views, tracked and registered in MLflow.
+
+With ``init_from`` (resolved by the resolve_parents stage) it starts from the parent's weights, the
+encoder frozen for the first ``freeze_epochs``, and the run and the registered version name the parent.
+"""
 
 from __future__ import annotations
 
@@ -9,11 +13,12 @@ import lightning as L
 import torch
 
 from maskgd.augment import AppearanceConfig
-from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model
-from maskgd.training.run import TrainerConfig, fit, load_trained
+from maskgd.lineage import load_parent, parent_state, read_parent
+from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model, use_store
+from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
 
-from common import ROOT, dataset_params, load_params, write_json
+from common import PARENTS, ROOT, dataset_params, load_params, write_json
 
 CHECKPOINTS = Path("models/segmenter")
 
@@ -24,9 +29,13 @@ def main() -> None:
     stage = params["train_segmenter"]
     L.seed_everything(stage["seed"], workers=True)
     prepared = Path("data/prepared") / name
-    tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"}
+    parent = read_parent(PARENTS / "segmenter.json")
+    lineage = parent.tags() if parent else {}
+    tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"} | lineage
     inputs = stage["model"].get("inputs", "rgb")
     module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
+    if parent:
+        load_parent(module.model, parent_state(parent, use_store(ROOT)), parent.uri)
     result = fit(
         module,
         SegmentationDataModule(
@@ -38,11 +47,12 @@ def main() -> None:
             inputs,
         ),
         CHECKPOINTS,
-        settings={"stage": stage, "trainer": params["trainer"], "data": tags},
+        settings={"stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},
         trainer_config=TrainerConfig(**params["trainer"]),
         max_epochs=stage["max_epochs"],
         monitor="val/iou",
         make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
+        callbacks=(FreezeFirstEpochs("model.encoder", stage["freeze_epochs"]),),
     )
     if not result.is_global_zero:  # DDP: the other ranks only train
         return
@@ -50,7 +60,7 @@ def main() -> None:
     val = MaskDataset(prepared / "val", inputs=inputs)
     with torch.no_grad():
         iou, dice = iou_and_dice(torch.cat([best(val[i][0][None]) > 0 for i in range(len(val))]), val.masks)
-    version = register_pytorch_model(ROOT, result.run_id, best, SEGMENTER)
+    version = register_pytorch_model(ROOT, result.run_id, best, SEGMENTER, lineage)
     metrics = {
         "val_iou": round(float(iou.mean()), 4),
         "val_dice": round(float(dice.mean()), 4),
@@ -59,6 +69,7 @@ def main() -> None:
         "resumed": result.resumed,
         "mlflow_run_id": result.run_id,
         "registered_version": version.version,
+        "parent": parent.uri if parent else None,
     }
     write_json("metrics/train_segmenter.json", metrics)
     print(json.dumps(metrics, indent=2))

@@ -17,6 +17,7 @@ from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
 from maskgd.evaluation import top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import top1_accuracy
+from maskgd.registry import promote
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
@@ -97,9 +98,10 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert "evaluate.json" in dvc(project, "metrics", "show")
     lr = yaml.safe_load((project / "params.yaml").read_text())["train_grasp"]["lr"]
     set_param(project, "train_grasp.lr", lr * 2)  # one training parameter: that stage and what follows
-    # Nothing upstream re-runs; evaluate follows when the retrained models differ (a dry run cannot know).
+    # Nothing upstream re-runs (but resolve_parents, which always does, in seconds); evaluate follows
+    # when the retrained models differ (a dry run cannot know).
     would_run = re.findall(r"Running stage '([^']+)'", dvc(project, "repro", "--dry"))
-    assert would_run == ["train_grasp", "train_grasp_whole_image"]
+    assert would_run == ["resolve_parents", "train_grasp", "train_grasp_whole_image"]
     set_param(project, "train_grasp.lr", lr)
     dvc(project, "plots", "show", "--out", "plots_html")
 
@@ -134,6 +136,25 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     run([*maskgd, "--model", str(project / "models"), "--out", str(tmp_path / "from_checkpoints.json")], project)
     again = json.loads((tmp_path / "from_checkpoints.json").read_text())["images"]
     assert [a["objects"] for a in again] == [a["objects"] for a in answers]
+
+    # Fine-tuning from the registry: the segmenter from its champion. The run and the new version name
+    # the parent, `maskgd models` shows it, and a moved alias (only that) makes the stage stale.
+    set_param(project, "train_segmenter.init_from", f"models:/{SEGMENTER}@champion")
+    dvc(project, "repro", "train_segmenter")
+    tuned = json.loads((project / "metrics/train_segmenter.json").read_text())
+    assert (tuned["parent"], str(tuned["registered_version"])) == (f"models:/{SEGMENTER}/1", "2")
+    assert client.get_model_version(SEGMENTER, "2").tags["parent.version"] == "1"
+    assert (
+        client.get_run(tuned["mlflow_run_id"]).data.tags["parent.run_id"]
+        == client.get_model_version(SEGMENTER, "1").run_id
+    )
+    listing = run([str(Path(sys.executable).parent / "maskgd"), "models", "--root", str(project)], project).stdout
+    assert re.search(rf"{SEGMENTER}\s+2 .* {SEGMENTER}/1 ", listing)
+    dvc(project, "repro", "resolve_parents")
+    assert "up to date" in dvc(project, "status", "train_segmenter")
+    promote(client, SEGMENTER, "2")
+    dvc(project, "repro", "resolve_parents")
+    assert re.search(r"modified:\s+models/parents/segmenter\.json", dvc(project, "status", "train_segmenter"))
 
 
 def test_an_experiment_runs_and_is_compared(project):

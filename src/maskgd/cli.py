@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from maskgd.data import DatasetError, read_dataset
+from maskgd.data import READERS, DatasetError, read_dataset
 from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate
 
 
@@ -45,11 +45,12 @@ def _models(args: argparse.Namespace) -> int:
     if not rows:
         print(f"no registered models in {args.root / 'mlruns'}")
         return 0
-    print(f"{'model':<26} {'version':>7}  {'aliases':<22} {'score':>8}  split")
+    print(f"{'model':<26} {'version':>7}  {'aliases':<22} {'score':>8}  {'parent':<30}  split")
     for row in rows:
         score = f"{float(row['score']):.4f}" if row["score"] else "-"
         aliases = ",".join(row["aliases"]) or "-"
-        print(f"{row['name']:<26} {row['version']:>7}  {aliases:<22} {score:>8}  {row['split'] or '-'}")
+        parent = (row["parent"] or "-").removeprefix("models:/")
+        print(f"{row['name']:<26} {row['version']:>7}  {aliases:<22} {score:>8}  {parent:<30}  {row['split'] or '-'}")
     return 0
 
 
@@ -129,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     inspect = commands.add_parser("inspect", help="index a dataset folder and print what the reader found")
     inspect.add_argument("root", type=Path)
-    inspect.add_argument("--format", choices=("cornell", "jacquard"), default="cornell")
+    inspect.add_argument("--format", choices=sorted(READERS), default="cornell")
     inspect.add_argument("--verify", action="store_true", help="also decode every image")
     inspect.set_defaults(run=_inspect)
 

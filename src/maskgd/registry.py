@@ -98,7 +98,8 @@ def promote(client: MlflowClient, name: str, version: str) -> None:
 
 
 def describe(client: MlflowClient) -> list[dict]:
-    """Every registered model and version with its aliases, score and split, newest first."""
+    """Every registered model and version with its aliases, score, split and parent (the version or
+    checkpoint it was fine-tuned from), newest first."""
     rows = []
     for model in client.search_registered_models():
         # Search results leave aliases out: each version is read again in full.
@@ -112,6 +113,7 @@ def describe(client: MlflowClient) -> list[dict]:
                     "score": version.tags.get(SCORE_TAG),
                     "split": version.tags.get(SPLIT_TAG),
                     "run_id": version.run_id,
+                    "parent": version.tags.get("parent.uri"),
                 }
             )
     return rows

@@ -51,7 +51,7 @@ def experiment_id(root: Path, name: str) -> str:
 
 
 # Tracked files that the stages themselves rewrite: a change there is a result, not different code.
-STAGE_WRITTEN = ("metrics", "plots", "reports", "dvc.lock")
+STAGE_WRITTEN = ("metrics", "plots", "reports", "dvc.lock", "models/parents")
 
 
 def git_commit(root: Path) -> str:
@@ -103,13 +103,18 @@ def make_logger(
     )
 
 
-def register_pytorch_model(root: Path, run_id: str, model, name: str) -> ModelVersion:
-    """Log ``model`` to the run and register it as a new version of ``name``.
+def register_pytorch_model(
+    root: Path, run_id: str, model, name: str, tags: dict[str, str] | None = None
+) -> ModelVersion:
+    """Log ``model`` to the run and register it as a new version of ``name``, with ``tags`` on the
+    version (its parent's, for a fine-tuned model).
 
     Pickle serialisation: MLflow's default (pt2 export) needs an input example and cannot handle a
     detector's list-of-dicts output.
     """
-    use_store(root)
+    client = use_store(root)
     with mlflow.start_run(run_id=run_id):
         info = mlflow.pytorch.log_model(model, name="model", serialization_format="pickle", registered_model_name=name)
-    return MlflowClient().get_model_version(name, info.registered_model_version)
+    for key, value in (tags or {}).items():
+        client.set_model_version_tag(name, info.registered_model_version, key, value)
+    return client.get_model_version(name, info.registered_model_version)

@@ -174,7 +174,9 @@ class GraspLitModule(L.LightningModule):
         )
 
     def configure_optimizers(self):
-        parameters = [p for p in self.parameters() if p.requires_grad]
+        # Every parameter, frozen ones too: a part frozen for the first epochs (FreezeFirstEpochs)
+        # follows the schedule when it thaws.
+        parameters = list(self.parameters())
         if self.hparams.optimizer == "sgd":
             optimizer = torch.optim.SGD(
                 parameters, lr=self.hparams.lr, momentum=0.9, weight_decay=self.hparams.weight_decay

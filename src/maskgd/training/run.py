@@ -22,7 +22,7 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.callbacks import BaseFinetuning, Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 from lightning.pytorch.utilities import rank_zero_only
 
@@ -87,6 +87,29 @@ def _resume_state(checkpoint_dir: Path, print_: str, clear_stale: bool = True) -
     return None, None
 
 
+class FreezeFirstEpochs(BaseFinetuning):
+    """Keep the module's ``part`` (e.g. ``model.encoder``) frozen for the first ``epochs`` epochs of a
+    fine-tuning, then train it with the rest.
+
+    Its parameters stay in the optimizer all along (a frozen one has no gradient, so AdamW and SGD
+    leave it be), so when it thaws it follows the same learning-rate schedule as the others rather
+    than joining as a new, unscheduled parameter group. Thawing is decided from the epoch, so a
+    resumed run thaws where an unbroken one would.
+    """
+
+    def __init__(self, part: str, epochs: int) -> None:
+        super().__init__()
+        self.part, self.epochs = part, epochs
+
+    def freeze_before_training(self, pl_module: L.LightningModule) -> None:
+        if self.epochs > 0:
+            self.freeze(pl_module.get_submodule(self.part))
+
+    def finetune_function(self, pl_module: L.LightningModule, epoch: int, optimizer) -> None:
+        if epoch >= self.epochs:
+            self.make_trainable(pl_module.get_submodule(self.part))
+
+
 class ValidationSummary(Callback):
     """One line per validation when there is no progress bar, so CI logs say how training goes."""
 
@@ -148,12 +171,13 @@ def fit(
     monitor: str,
     mode: str = "max",
     make_logger: Callable[[str | None], MLFlowLogger] | None = None,
+    callbacks: tuple[Callback, ...] = (),
     **trainer_kwargs,
 ) -> FitResult:
     """Fit ``module``, resuming where an interrupted identical run stopped.
 
     ``make_logger(run_id)`` builds the MLflow logger, continuing ``run_id`` when resuming (None: a
-    new run); without it nothing is logged.
+    new run); without it nothing is logged. ``callbacks`` join the checkpointing ones.
     """
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
     print_ = fingerprint(settings)
@@ -171,7 +195,7 @@ def fit(
     trainer = L.Trainer(
         max_epochs=max_epochs,
         logger=logger if logger is not None else False,
-        callbacks=[checkpoint] if interactive() else [checkpoint, ValidationSummary()],
+        callbacks=[checkpoint, *callbacks] if interactive() else [checkpoint, ValidationSummary(), *callbacks],
         enable_progress_bar=interactive(),
         enable_model_summary=interactive(),
         log_every_n_steps=10,

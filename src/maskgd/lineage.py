@@ -1,0 +1,151 @@
+"""Where a training run starts from: ``init_from``, resolved to a fixed parent, its weights, its lineage.
+
+``init_from`` is ``none``, a registry URI (``models:/maskgd-segmenter@champion``,
+``models:/maskgd-grasp/3``) or a Lightning checkpoint (a ``.ckpt`` file, or a stage's folder holding
+``best.ckpt``). :func:`resolve_parent` turns it into a :class:`Parent` that no longer moves: an alias
+becomes the version it points to now, a checkpoint its SHA-256. Written to a file that the training
+stage depends on, it makes DVC re-run the training when the alias moves or the file changes, and
+nothing else. The parent's network is loaded into the new one only where every tensor fits.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import mlflow.pytorch
+import torch
+from mlflow import MlflowClient
+from mlflow.exceptions import MlflowException
+from torch import nn
+
+from maskgd.models.weights import WeightsError
+
+_REGISTRY_URI = re.compile(r"^models:/(?P<name>[^/@]+)(?:@(?P<alias>[^/@]+)|/(?P<version>\d+))$")
+
+# Which setting usually explains a tensor that does not fit, by where it sits in the network.
+_HINTS = {
+    "box_predictor.cls_score": "another angle_bins",
+    "box_predictor.bbox_pred": "another angle_bins",
+    "encoder.features.0.weight": "other inputs (rgb / rgbh)",
+}
+
+
+class ParentError(LookupError):
+    """An ``init_from`` that cannot be resolved or read; the message names it."""
+
+
+@dataclass(frozen=True)
+class Parent:
+    """A resolved ``init_from``: ``uri`` is fixed (``models:/NAME/VERSION`` or a checkpoint path)."""
+
+    init_from: str
+    uri: str
+    model: str | None = None
+    version: str | None = None
+    run_id: str | None = None
+    sha256: str | None = None
+
+    def tags(self) -> dict[str, str]:
+        """The MLflow tags a run (and a registered version) started from this parent carries."""
+        fields = {"init_from": self.init_from, "uri": self.uri, "model": self.model, "version": self.version}
+        return {f"parent.{k}": v for k, v in (fields | {"run_id": self.run_id, "sha256": self.sha256}).items() if v}
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def read_parent(path: Path) -> Parent | None:
+    """The parent a ``resolve_parents`` file records (None: from scratch)."""
+    path = Path(path)
+    try:
+        recorded = json.loads(path.read_text())["parent"]
+    except (OSError, ValueError, KeyError) as error:
+        raise ParentError(f"{path}: not a resolved parent ({error}); run the resolve_parents stage") from error
+    return Parent(**recorded) if recorded else None
+
+
+def names_parent(init_from: str | None) -> bool:
+    return init_from not in (None, "", "none")
+
+
+def resolve_parent(init_from: str | None, client: MlflowClient | None = None) -> Parent | None:
+    """The fixed parent ``init_from`` names now (None for ``none``); ``client``: the project's store,
+    needed for registry URIs."""
+    if not names_parent(init_from):
+        return None
+    match = _REGISTRY_URI.match(init_from)
+    if match:
+        if client is None:
+            raise ParentError(f"init_from {init_from!r}: a registry URI needs the project's MLflow store")
+        name, alias, version = match["name"], match["alias"], match["version"]
+        try:
+            found = client.get_model_version_by_alias(name, alias) if alias else client.get_model_version(name, version)
+        except MlflowException as error:
+            raise ParentError(f"init_from {init_from!r}: not in the registry ({error.message})") from error
+        return Parent(init_from, f"models:/{name}/{found.version}", name, str(found.version), found.run_id)
+    if init_from.startswith("models:"):
+        raise ParentError(f"init_from {init_from!r}: registry URIs read models:/NAME@ALIAS or models:/NAME/VERSION")
+    path = _checkpoint_file(Path(init_from).expanduser())
+    return Parent(init_from, str(path.resolve()), sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+
+
+def _checkpoint_file(path: Path) -> Path:
+    if path.is_dir():
+        path = path / "best.ckpt"
+    if not path.is_file():
+        raise ParentError(f"init_from {str(path)!r}: no checkpoint there (a .ckpt file or a folder with best.ckpt)")
+    return path
+
+
+def parent_state(parent: Parent, client: MlflowClient | None = None) -> dict[str, torch.Tensor]:
+    """The parent's network weights (the state dict of the module the LightningModule calls
+    ``model``, which is what the registry holds); ``client``: the project's store, for a registered
+    parent."""
+    if parent.model is not None:
+        if client is None:
+            raise ParentError(f"{parent.uri}: a registered parent needs the project's MLflow store")
+        try:
+            location = client.get_model_version_download_uri(parent.model, parent.version)
+            return mlflow.pytorch.load_model(location, map_location="cpu").state_dict()
+        except MlflowException as error:
+            raise ParentError(f"{parent.uri}: cannot load the registered model ({error.message})") from error
+    path = Path(parent.uri)
+    if hashlib.sha256(path.read_bytes()).hexdigest() != parent.sha256:
+        raise ParentError(f"{path}: changed since init_from was resolved; resolve it again")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+    except Exception as error:  # truncated, not a Lightning checkpoint
+        raise ParentError(f"{path}: not a readable Lightning checkpoint ({error})") from error
+    return {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
+
+
+def load_parent(network: nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
+    """Load ``state`` into ``network``, refusing (with the tensors and shapes that differ) a parent
+    of another architecture."""
+    own = network.state_dict()
+    differ = [
+        f"{key}: parent {list(state[key].shape)}, this network {list(tensor.shape)}"
+        + next((f" ({hint}?)" for part, hint in _HINTS.items() if part in key), "")
+        for key, tensor in own.items()
+        if key in state and state[key].shape != tensor.shape
+    ]
+    missing = sorted(own.keys() - state.keys())
+    unexpected = sorted(state.keys() - own.keys())
+    if differ or missing or unexpected:
+        problems = differ[:3]
+        if len(differ) > 3:
+            problems.append(f"{len(differ) - 3} more tensors of other shapes")
+        if missing:
+            problems.append(f"missing from the parent: {_first(missing)}")
+        if unexpected:
+            problems.append(f"not in this network: {_first(unexpected)}")
+        raise WeightsError(f"{source}: the parent does not fit this network; " + "; ".join(problems))
+    network.load_state_dict(state, strict=True)
+
+
+def _first(keys: list[str], shown: int = 3) -> str:
+    return ", ".join(keys[:shown]) + (f" and {len(keys) - shown} more" if len(keys) > shown else "")

@@ -1,0 +1,135 @@
+"""Fine-tuning's start: ``init_from`` resolved to a fixed parent, loaded only where it fits, lineage
+recorded, and a part frozen for the first epochs."""
+
+from __future__ import annotations
+
+import lightning as L
+import mlflow
+import pytest
+import torch
+
+from maskgd.lineage import ParentError, load_parent, parent_state, resolve_parent
+from maskgd.models.detector import DetectorConfig, build_detector
+from maskgd.models.weights import WeightsError
+from maskgd.registry import CHAMPION, describe, promote
+from maskgd.tracking import SEGMENTER, experiment_id, register_pytorch_model, use_store
+from maskgd.training.run import FreezeFirstEpochs
+from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
+
+TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16], "input_size": 48}
+
+
+def tiny_segmenter(seed: int, **model) -> SegmenterLitModule:
+    torch.manual_seed(seed)
+    return SegmenterLitModule(model=TINY | model)
+
+
+def register(root, network, name: str = SEGMENTER, tags: dict[str, str] | None = None) -> str:
+    use_store(root)
+    with mlflow.start_run(experiment_id=experiment_id(root, name)) as run:
+        pass
+    return str(register_pytorch_model(root, run.info.run_id, network, name, tags).version)
+
+
+def validation_loss(module: SegmenterLitModule, prepared_root) -> float:
+    trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
+    return trainer.validate(module, SegmentationDataModule(prepared_root, batch_size=6), verbose=False)[0]["val/loss"]
+
+
+def test_an_alias_resolves_to_the_version_it_points_to_now(mlflow_root):
+    client = use_store(mlflow_root)
+    first, second = (register(mlflow_root, tiny_segmenter(seed).model) for seed in (0, 1))
+    promote(client, SEGMENTER, first)
+    parent = resolve_parent(f"models:/{SEGMENTER}@{CHAMPION}", client)
+    assert (parent.uri, parent.version) == (f"models:/{SEGMENTER}/{first}", first)
+    assert parent.run_id == client.get_model_version(SEGMENTER, first).run_id
+    promote(client, SEGMENTER, second)  # the alias moves: the same init_from now names another parent
+    assert resolve_parent(f"models:/{SEGMENTER}@{CHAMPION}", client).uri == f"models:/{SEGMENTER}/{second}"
+    assert resolve_parent(f"models:/{SEGMENTER}/{first}", client).uri == f"models:/{SEGMENTER}/{first}"
+    assert resolve_parent("none", client) is None
+    with pytest.raises(ParentError, match="maskgd-nothing"):
+        resolve_parent("models:/maskgd-nothing@champion", client)
+    with pytest.raises(ParentError, match="models:/NAME@ALIAS"):
+        resolve_parent(f"models:/{SEGMENTER}/champion/1", client)
+    with pytest.raises(ParentError, match="no checkpoint"):
+        resolve_parent(str(mlflow_root / "missing.ckpt"), client)
+
+
+def test_a_fine_tuning_starts_from_the_parents_weights(mlflow_root, prepared_root):
+    parent_module = tiny_segmenter(seed=0)
+    version = register(mlflow_root, parent_module.model)
+    parent = resolve_parent(f"models:/{SEGMENTER}/{version}", use_store(mlflow_root))
+    child = tiny_segmenter(seed=1)
+    assert validation_loss(child, prepared_root) != pytest.approx(validation_loss(parent_module, prepared_root))
+    load_parent(child.model, parent_state(parent, use_store(mlflow_root)), parent.uri)
+    parents_loss = validation_loss(parent_module, prepared_root)
+    assert validation_loss(child, prepared_root) == pytest.approx(parents_loss, abs=1e-6)
+    assert parent.tags() == {
+        "parent.init_from": f"models:/{SEGMENTER}/{version}",
+        "parent.uri": f"models:/{SEGMENTER}/{version}",
+        "parent.model": SEGMENTER,
+        "parent.version": version,
+        "parent.run_id": parent.run_id,
+    }
+    # The registered child names its parent, and the registry's listing shows it.
+    child_version = register(mlflow_root, child.model, tags=parent.tags())
+    rows = {row["version"]: row for row in describe(use_store(mlflow_root))}
+    assert rows[child_version]["parent"] == f"models:/{SEGMENTER}/{version}" and rows[version]["parent"] is None
+
+
+def test_a_checkpoint_parent_is_fixed_by_its_hash(tmp_path):
+    module = tiny_segmenter(seed=0)
+    path = tmp_path / "best.ckpt"
+    torch.save({"state_dict": {f"model.{k}": v for k, v in module.model.state_dict().items()}}, path)
+    parent = resolve_parent(str(tmp_path))  # a stage's folder: its best.ckpt
+    assert parent.uri == str(path.resolve()) and len(parent.sha256) == 64
+    child = tiny_segmenter(seed=1)
+    load_parent(child.model, parent_state(parent), parent.uri)
+    for key, value in module.model.state_dict().items():
+        torch.testing.assert_close(child.model.state_dict()[key], value)
+    path.write_bytes(path.read_bytes() + b"\0")  # rewritten after it was resolved
+    with pytest.raises(ParentError, match="changed since"):
+        parent_state(parent)
+
+
+def test_a_parent_of_another_architecture_is_refused_with_what_differs():
+    colour_only = tiny_segmenter(seed=0, inputs="rgb").model.state_dict()
+    with pytest.raises(WeightsError, match=r"encoder\.features\.0\.weight: parent \[8, 3, 3, 3\], .*rgb / rgbh"):
+        load_parent(tiny_segmenter(seed=0, inputs="rgbh").model, colour_only, "models:/maskgd-segmenter/1")
+    small = dict(depth=18, image_size=64, anchor_sizes=(8.0, 16.0, 32.0))
+    nineteen = build_detector(DetectorConfig(**small, angle_bins=19)).state_dict()
+    refused = r"models:/maskgd-grasp/2: .*cls_score\.weight: parent \[20, 512\].*angle_bins"
+    with pytest.raises(WeightsError, match=refused):
+        load_parent(build_detector(DetectorConfig(**small, angle_bins=12)), nineteen, "models:/maskgd-grasp/2")
+    with pytest.raises(WeightsError, match="missing from the parent"):
+        load_parent(build_detector(DetectorConfig(**small)), {}, "empty.ckpt")
+
+
+class Snapshots(L.Callback):
+    def on_train_epoch_end(self, trainer, module) -> None:
+        self.taken = getattr(self, "taken", []) + [
+            {name: p.detach().clone() for name, p in module.model.named_parameters()}
+        ]
+
+
+def test_a_frozen_part_waits_for_its_epoch(prepared_root):
+    module = tiny_segmenter(seed=0)
+    start = {name: p.detach().clone() for name, p in module.model.named_parameters()}
+    snapshots = Snapshots()
+    L.Trainer(
+        max_epochs=2,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        callbacks=[FreezeFirstEpochs("model.encoder", 1), snapshots],
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    ).fit(module, SegmentationDataModule(prepared_root, batch_size=4))
+
+    def moved(after: dict, before: dict, prefix: str) -> bool:
+        return any(not torch.equal(after[k], before[k]) for k in after if k.startswith(prefix))
+
+    first, second = snapshots.taken
+    assert not moved(first, start, "encoder.") and moved(first, start, "decoder.")
+    assert moved(second, first, "encoder.")  # thawed: it trains with the rest, in the same optimizer
