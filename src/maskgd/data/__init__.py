@@ -5,15 +5,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from maskgd.data.cornell import read_cornell
+from maskgd.data.frames import read_frames
 from maskgd.data.jacquard import read_jacquard
 from maskgd.data.labelme import read_labelme_mask
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry, Skipped
 
-READERS = {"cornell": read_cornell, "jacquard": read_jacquard}
+READERS = {"cornell": read_cornell, "jacquard": read_jacquard, "frames": read_frames}
 
 
 def read_dataset(root: Path, format: str, strict: bool = False) -> GraspDataset:
-    """Index a dataset folder with the reader of its on-disk ``format`` (``cornell`` or ``jacquard``)."""
+    """Index a dataset folder with the reader of its on-disk ``format`` (``cornell``, ``jacquard``, or
+    ``frames``: your own, :mod:`maskgd.data.frames`)."""
     try:
         reader = READERS[format]
     except KeyError:
@@ -30,6 +32,7 @@ __all__ = [
     "Skipped",
     "read_cornell",
     "read_dataset",
+    "read_frames",
     "read_jacquard",
     "read_labelme_mask",
 ]
