@@ -12,43 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import yaml
 
-from common import REPO, clone_env, context
-
-STAGE = re.compile(r"Running stage '([^']+)'")
-
-
-def timed_repro(clone: Path) -> tuple[dict[str, float], float, str]:
-    env = clone_env(clone)
-    start = time.perf_counter()
-    process = subprocess.Popen(
-        [sys.executable, "-m", "dvc", "repro"], cwd=clone, env=env, stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    stages, current, began, log = {}, None, start, []
-    for line in process.stdout:
-        log.append(line)
-        found = STAGE.search(line)
-        if found:
-            now = time.perf_counter()
-            if current:
-                stages[current] = round(now - began, 1)
-            current, began = found.group(1), now
-    if process.wait() != 0:
-        raise SystemExit("dvc repro failed:\n" + "".join(log[-40:]))
-    total = time.perf_counter() - start
-    if current:
-        stages[current] = round(time.perf_counter() - began, 1)
-    return stages, round(total, 1), "".join(log)
-
+from common import REPO, context, timed_dvc
 
 DATA_STAGES = ("download", "mask_label", "split", "augment")
 
@@ -76,8 +46,8 @@ def main() -> None:
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
         committed = clone / "dvc.lock"
         committed_lock = committed.read_text() if committed.exists() else None
-        stages, total, _ = timed_repro(clone)
-        again_stages, again_total, again_log = timed_repro(clone)
+        stages, total, _ = timed_dvc(clone, "repro")
+        again_stages, again_total, again_log = timed_dvc(clone, "repro")
         lock_check = compare_data_stages(yaml.safe_load(committed_lock) if committed_lock else None, clone)
         changed = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"], cwd=clone, capture_output=True, text=True

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -67,3 +68,32 @@ def context() -> dict:
         # Machine speed, measured beside the figures: a ResNet-18 forward at 256 px, batch 1.
         "calibration_resnet18_256px_ms": calibration_ms(),
     }
+
+
+STAGE = re.compile(r"Running stage '([^']+)'")
+
+
+def timed_dvc(clone: Path, *args: str) -> tuple[dict[str, float], float, str]:
+    """Run ``dvc ARGS`` in ``clone`` (``repro``, ``exp run ...``): each stage's wall time (from the moment
+    DVC starts it to the next), the total, and the log."""
+    env = clone_env(clone)
+    start = time.perf_counter()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "dvc", *args], cwd=clone, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    stages, current, began, log = {}, None, start, []
+    for line in process.stdout:
+        log.append(line)
+        found = STAGE.search(line)
+        if found:
+            now = time.perf_counter()
+            if current:
+                stages[current] = round(now - began, 1)
+            current, began = found.group(1), now
+    if process.wait() != 0:
+        raise SystemExit(f"dvc {' '.join(args)} failed:\n" + "".join(log[-40:]))
+    total = time.perf_counter() - start
+    if current:
+        stages[current] = round(time.perf_counter() - began, 1)
+    return stages, round(total, 1), "".join(log)
