@@ -20,14 +20,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import lightning as L
-import numpy as np
 import yaml
 
 from maskgd.augment import ViewConfig
 from maskgd.data import read_cornell
 from maskgd.data.prepared import MaskChoice, prepare_part, read_index, read_view
 from maskgd.data.synthetic import SyntheticConfig, generate
-from maskgd.masks import mask_iou
+from maskgd.masks import mean_mask_iou
 from maskgd.segment import predict_masks
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
@@ -41,10 +40,10 @@ def prepare(out: Path, config: SyntheticConfig, view: ViewConfig, parts: dict[st
         prepare_part(dataset, dataset.sample_ids[chosen], out / part, view, MaskChoice(None, {}))
 
 
-def mean_iou(model, part_dir: Path) -> float:
+def segmenter_iou(model, part_dir: Path) -> float:
     views = [read_view(part_dir, record) for record in read_index(part_dir)]
     predicted = predict_masks(model, [v.image for v in views], [v.depth for v in views])
-    return round(float(np.mean([mask_iou(p, v.mask) for p, v in zip(predicted, views, strict=True)])), 3)
+    return mean_mask_iou(predicted, [v.mask for v in views])
 
 
 def main() -> None:
@@ -88,8 +87,8 @@ def main() -> None:
             results[inputs] = {
                 "epochs": epochs,
                 "train_seconds": round(time.perf_counter() - start, 1),
-                "iou_training_families": mean_iou(module.model, root / "val"),
-                "iou_held_out_family": mean_iou(module.model, root / "held_out" / "test"),
+                "iou_training_families": segmenter_iou(module.model, root / "val"),
+                "iou_held_out_family": segmenter_iou(module.model, root / "held_out" / "test"),
             }
     print(
         json.dumps(

@@ -34,7 +34,7 @@ from maskgd.evaluation import (
     threshold_sweeps,
     top1_predictions,
 )
-from maskgd.masks import mask_iou, whiten
+from maskgd.masks import mask_iou, mean_mask_iou, whiten
 from maskgd.overlays import draw_grasps, mask_overlay
 from maskgd.pipeline import Pipeline, WholeView
 from maskgd.registry import record_and_promote
@@ -91,10 +91,6 @@ def load_real_frames(frames: dict, view, segmenter) -> dict:
         "predicted_masks": predicted,
         "objects": sorted({s.object_id for s in dataset}),
     }
-
-
-def mean_iou(predicted: list, true: list) -> float:
-    return round(float(np.mean([mask_iou(a, b) for a, b in zip(predicted, true, strict=True)])), 4)
 
 
 def main() -> None:
@@ -168,7 +164,7 @@ def main() -> None:
         data = load_part(prepared, segmented, "background_shift")
         metrics["background_shift"] = score_methods(predict_all(data), data["truths"], seed)
         metrics["background_shift"]["family"] = split_params["background_shift"]
-        metrics["segmentation_iou_background_shift"] = mean_iou(data["predicted_masks"], data["true_masks"])
+        metrics["segmentation_iou_background_shift"] = mean_mask_iou(data["predicted_masks"], data["true_masks"])
 
     # Zero-shot on real frames: nothing trained on them; skipped, with the reason, where they are absent.
     frames = stage["real_frames"]
@@ -179,7 +175,7 @@ def main() -> None:
             metrics["real_frames"] = {"skipped": f"{frames['path']}: {error}"}
         else:
             metrics["real_frames"] = score_methods(predict_all(data), data["truths"], seed) | {
-                "segmentation_iou": mean_iou(data["predicted_masks"], data["true_masks"]),
+                "segmentation_iou": mean_mask_iou(data["predicted_masks"], data["true_masks"]),
                 "path": frames["path"],
                 "crop": frames["crop"],
                 "objects": len(data["objects"]),

@@ -9,7 +9,6 @@ changed (an alias moved, a checkpoint was rewritten) and only then.
 from __future__ import annotations
 
 from maskgd.lineage import names_parent, resolve_parent
-from maskgd.tracking import use_store
 
 from common import PARENTS, ROOT, load_params, write_json
 
@@ -25,7 +24,11 @@ def init_from_per_stage(params: dict) -> dict[str, str]:
 
 def main() -> None:
     wanted = init_from_per_stage(load_params())
-    client = use_store(ROOT) if any(names_parent(spec) for spec in wanted.values()) else None
+    client = None
+    if any(names_parent(spec) for spec in wanted.values()):
+        from maskgd.tracking import use_store  # MLflow: only when the registry is asked (seconds to import)
+
+        client = use_store(ROOT)
     for stage, init_from in wanted.items():
         parent = resolve_parent(init_from, client)
         write_json(PARENTS / f"{stage}.json", {"init_from": init_from, "parent": parent and parent.to_dict()})

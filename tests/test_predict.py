@@ -171,6 +171,8 @@ def test_another_camera_framed_by_crop_gives_the_same_grasps_in_its_own_pixels(p
     assert by_scale.best.grasp.x == pytest.approx(2 * seen.best.grasp.x)
     with pytest.raises(PipelineError, match="does not lie inside the 1440x1048 frame"):
         pipeline.predict(big, crop=(1000, 0, 640))
+    with pytest.raises(PipelineError, match="crop side 1280 is larger than the 640x480 frame"):
+        pipeline.predict(rgb, crop=crop_for_scale(pipeline.view, 4.0))  # a scale the frame cannot give
 
 
 def test_crops_parse_from_text():

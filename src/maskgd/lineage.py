@@ -15,14 +15,14 @@ import json
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mlflow.pytorch
-import torch
-from mlflow import MlflowClient
-from mlflow.exceptions import MlflowException
-from torch import nn
-
-from maskgd.models.weights import WeightsError
+# torch and MLflow are imported where the weights are: the resolve_parents stage runs on every
+# `dvc repro` and takes 0.3 s without them, 6 s with them (mlflow.pytorch imports Lightning).
+if TYPE_CHECKING:
+    import torch
+    from mlflow import MlflowClient
+    from torch import nn
 
 _REGISTRY_URI = re.compile(r"^models:/(?P<name>[^/@]+)(?:@(?P<alias>[^/@]+)|/(?P<version>\d+))$")
 
@@ -81,6 +81,8 @@ def resolve_parent(init_from: str | None, client: MlflowClient | None = None) ->
     if match:
         if client is None:
             raise ParentError(f"init_from {init_from!r}: a registry URI needs the project's MLflow store")
+        from mlflow.exceptions import MlflowException
+
         name, alias, version = match["name"], match["alias"], match["version"]
         try:
             found = client.get_model_version_by_alias(name, alias) if alias else client.get_model_version(name, version)
@@ -105,6 +107,10 @@ def parent_state(parent: Parent, client: MlflowClient | None = None) -> dict[str
     """The parent's network weights (the state dict of the module the LightningModule calls
     ``model``, which is what the registry holds); ``client``: the project's store, for a registered
     parent."""
+    import mlflow.pytorch
+    import torch
+    from mlflow.exceptions import MlflowException
+
     if parent.model is not None:
         if client is None:
             raise ParentError(f"{parent.uri}: a registered parent needs the project's MLflow store")
@@ -126,6 +132,8 @@ def parent_state(parent: Parent, client: MlflowClient | None = None) -> dict[str
 def load_parent(network: nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
     """Load ``state`` into ``network``, refusing (with the tensors and shapes that differ) a parent
     of another architecture."""
+    from maskgd.models.weights import WeightsError
+
     own = network.state_dict()
     differ = [
         f"{key}: parent {list(state[key].shape)}, this network {list(tensor.shape)}"

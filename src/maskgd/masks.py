@@ -70,6 +70,12 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.logical_and(a, b).sum() / union) if union else 1.0
 
 
+def mean_mask_iou(predicted: list[np.ndarray], true: list[np.ndarray]) -> float | None:
+    """The mean IoU of paired masks, to 4 decimals (None for no pairs)."""
+    ious = [mask_iou(a, b) for a, b in zip(predicted, true, strict=True)]
+    return round(float(np.mean(ious)), 4) if ious else None
+
+
 def table_height(depth: np.ndarray, iterations: int = 3, inlier_m: float = 0.005) -> np.ndarray:
     """Height above the dominant plane (the table) of every pixel, in the depth's units.
 

@@ -212,6 +212,9 @@ class Pipeline:
         if depth is None and reads_height(self.segmenter):
             raise PipelineError("this segmenter reads height above the table: give the depth map too")
         height, width = rgb.shape[:2]
+        if isinstance(crop, int | np.integer) and crop > min(height, width):
+            # Cut to the frame, the square would show objects at another scale than the one asked for.
+            raise PipelineError(f"crop side {crop} is larger than the {width}x{height} frame")
         try:
             image, view_depth, (left, top, side) = view_image(rgb, depth, self.view, crop)
         except ValueError as error:
