@@ -13,9 +13,9 @@ train_segmenter.lr: 0.001
 train_segmenter.max_epochs: 4
 train_grasp.init_from.maskgd: models:/maskgd-grasp@champion
 train_grasp.init_from.whole_image: models:/maskgd-grasp-whole-image@champion
-train_grasp.freeze_epochs: 2             # the heads learn the new frames first; a frozen backbone trains faster
+train_grasp.freeze_epochs: 1
 train_grasp.lr: 0.0003
 train_grasp.warmup_steps: 10
-train_grasp.max_epochs: 3
+train_grasp.max_epochs: 4
 # The real frames are the training data here: no zero-shot check on frames that trained.
 evaluate.real_frames.path: null
