@@ -3,11 +3,14 @@ recorded, and a part frozen for the first epochs."""
 
 from __future__ import annotations
 
+import re
+
 import lightning as L
 import mlflow
 import pytest
 import torch
 
+from maskgd import cli
 from maskgd.lineage import ParentError, load_parent, parent_state, resolve_parent
 from maskgd.models.detector import DetectorConfig, build_detector
 from maskgd.models.weights import WeightsError
@@ -36,16 +39,41 @@ def validation_loss(module: SegmenterLitModule, prepared_root) -> float:
     return trainer.validate(module, SegmentationDataModule(prepared_root, batch_size=6), verbose=False)[0]["val/loss"]
 
 
-def test_an_alias_resolves_to_the_version_it_points_to_now(mlflow_root):
+def test_a_fine_tuning_starts_from_the_version_its_alias_names_now_and_says_so(mlflow_root, prepared_root, capsys):
     client = use_store(mlflow_root)
-    first, second = (register(mlflow_root, tiny_segmenter(seed).model) for seed in (0, 1))
+    parent_module = tiny_segmenter(seed=0)
+    first = register(mlflow_root, parent_module.model)
     promote(client, SEGMENTER, first)
     parent = resolve_parent(f"models:/{SEGMENTER}@{CHAMPION}", client)
     assert (parent.uri, parent.version) == (f"models:/{SEGMENTER}/{first}", first)
     assert parent.run_id == client.get_model_version(SEGMENTER, first).run_id
-    promote(client, SEGMENTER, second)  # the alias moves: the same init_from now names another parent
+    assert parent.tags() == {
+        "parent.init_from": f"models:/{SEGMENTER}@{CHAMPION}",
+        "parent.uri": f"models:/{SEGMENTER}/{first}",
+        "parent.model": SEGMENTER,
+        "parent.version": first,
+        "parent.run_id": parent.run_id,
+    }
+    # The child starts from the parent's weights: its first validation loss is the parent's.
+    child = tiny_segmenter(seed=1)
+    parents_loss = validation_loss(parent_module, prepared_root)
+    assert validation_loss(child, prepared_root) != pytest.approx(parents_loss)
+    load_parent(child.model, parent_state(parent, client), parent.uri)
+    assert validation_loss(child, prepared_root) == pytest.approx(parents_loss, abs=1e-6)
+    # Registered, the child names its parent, in the registry's listing and in `maskgd models`.
+    second = register(mlflow_root, child.model, tags=parent.tags())
+    rows = {row["version"]: row for row in describe(client)}
+    assert rows[second]["parent"] == f"models:/{SEGMENTER}/{first}" and rows[first]["parent"] is None
+    assert cli.main(["models", "--root", str(mlflow_root)]) == 0
+    assert re.search(rf"{SEGMENTER}\s+{second} .* {SEGMENTER}/{first} ", capsys.readouterr().out)
+    # The alias moves: the same init_from now names the other version.
+    promote(client, SEGMENTER, second)
     assert resolve_parent(f"models:/{SEGMENTER}@{CHAMPION}", client).uri == f"models:/{SEGMENTER}/{second}"
     assert resolve_parent(f"models:/{SEGMENTER}/{first}", client).uri == f"models:/{SEGMENTER}/{first}"
+
+
+def test_what_cannot_be_a_parent_is_refused_by_name(mlflow_root):
+    client = use_store(mlflow_root)
     assert resolve_parent("none", client) is None
     with pytest.raises(ParentError, match="maskgd-nothing"):
         resolve_parent("models:/maskgd-nothing@champion", client)
@@ -53,28 +81,6 @@ def test_an_alias_resolves_to_the_version_it_points_to_now(mlflow_root):
         resolve_parent(f"models:/{SEGMENTER}/champion/1", client)
     with pytest.raises(ParentError, match="no checkpoint"):
         resolve_parent(str(mlflow_root / "missing.ckpt"), client)
-
-
-def test_a_fine_tuning_starts_from_the_parents_weights(mlflow_root, prepared_root):
-    parent_module = tiny_segmenter(seed=0)
-    version = register(mlflow_root, parent_module.model)
-    parent = resolve_parent(f"models:/{SEGMENTER}/{version}", use_store(mlflow_root))
-    child = tiny_segmenter(seed=1)
-    assert validation_loss(child, prepared_root) != pytest.approx(validation_loss(parent_module, prepared_root))
-    load_parent(child.model, parent_state(parent, use_store(mlflow_root)), parent.uri)
-    parents_loss = validation_loss(parent_module, prepared_root)
-    assert validation_loss(child, prepared_root) == pytest.approx(parents_loss, abs=1e-6)
-    assert parent.tags() == {
-        "parent.init_from": f"models:/{SEGMENTER}/{version}",
-        "parent.uri": f"models:/{SEGMENTER}/{version}",
-        "parent.model": SEGMENTER,
-        "parent.version": version,
-        "parent.run_id": parent.run_id,
-    }
-    # The registered child names its parent, and the registry's listing shows it.
-    child_version = register(mlflow_root, child.model, tags=parent.tags())
-    rows = {row["version"]: row for row in describe(use_store(mlflow_root))}
-    assert rows[child_version]["parent"] == f"models:/{SEGMENTER}/{version}" and rows[version]["parent"] is None
 
 
 def test_a_checkpoint_parent_is_fixed_by_its_hash(tmp_path):

@@ -138,7 +138,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert [a["objects"] for a in again] == [a["objects"] for a in answers]
 
     # Fine-tuning from the registry: the segmenter from its champion. The run and the new version name
-    # the parent, `maskgd models` shows it, and a moved alias (only that) makes the stage stale.
+    # the parent, and a moved alias (only that) makes the stage stale.
     set_param(project, "train_segmenter.init_from", f"models:/{SEGMENTER}@champion")
     dvc(project, "repro", "train_segmenter")
     tuned = json.loads((project / "metrics/train_segmenter.json").read_text())
@@ -148,8 +148,6 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
         client.get_run(tuned["mlflow_run_id"]).data.tags["parent.run_id"]
         == client.get_model_version(SEGMENTER, "1").run_id
     )
-    listing = run([str(Path(sys.executable).parent / "maskgd"), "models", "--root", str(project)], project).stdout
-    assert re.search(rf"{SEGMENTER}\s+2 .* {SEGMENTER}/1 ", listing)
     dvc(project, "repro", "resolve_parents")
     assert "up to date" in dvc(project, "status", "train_segmenter")
     promote(client, SEGMENTER, "2")
