@@ -8,12 +8,25 @@ from pathlib import Path
 
 import yaml
 
+from maskgd.lineage import Parent, load_parent, read_parent
+
 # The repository: where the MLflow store lives. `dvc exp run --temp` runs stages in a copy and
 # says where the repository is in DVC_ROOT.
 ROOT = Path(os.environ.get("DVC_ROOT", Path.cwd())).resolve()
 
 # What each training stage starts from, as the resolve_parents stage fixed it.
 PARENTS = Path("models/parents")
+
+
+def start_from_parent(stage: str, network) -> Parent | None:
+    """Load into ``network`` the parent the resolve_parents stage fixed for ``stage``
+    (``models/parents/<stage>.json``) and return it; None: the stage trains from scratch."""
+    parent = read_parent(PARENTS / f"{stage}.json")
+    if parent is not None:
+        from maskgd.tracking import use_store  # MLflow, only for a training that has a parent
+
+        load_parent(network, parent, use_store(ROOT))
+    return parent
 
 
 def load_params() -> dict:

@@ -20,13 +20,12 @@ import lightning as L
 
 from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
-from maskgd.lineage import load_parent, parent_state, read_parent
 from maskgd.metrics import top1_accuracy
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model, use_store
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
 
-from common import PARENTS, ROOT, dataset_params, load_params, write_json
+from common import ROOT, dataset_params, load_params, start_from_parent, write_json
 
 VARIANTS = {
     # name: (registered model, checkpoint folder, whitening for training, for validation)
@@ -48,9 +47,6 @@ def main() -> None:
 
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
     data_paths = [str(prepared)] + ([str(segmented)] if variant == "maskgd" else [])
-    parent = read_parent(PARENTS / f"{checkpoints.name}.json")
-    lineage = parent.tags() if parent else {}
-    tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"} | lineage
     bins = stage["model"]["angle_bins"]
     datamodule = GraspDataModule(
         prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"], stage["num_workers"]
@@ -64,8 +60,9 @@ def main() -> None:
         warmup_steps=stage["warmup_steps"],
         loss_weights=stage["loss_weights"],
     )
-    if parent:
-        load_parent(module.model, parent_state(parent, use_store(ROOT)), parent.uri)
+    parent = start_from_parent(checkpoints.name, module.model)
+    lineage = parent.tags() if parent else {}
+    tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"} | lineage
     result = fit(
         module,
         datamodule,

@@ -13,12 +13,11 @@ import lightning as L
 import torch
 
 from maskgd.augment import AppearanceConfig
-from maskgd.lineage import load_parent, parent_state, read_parent
-from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model, use_store
+from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
 
-from common import PARENTS, ROOT, dataset_params, load_params, write_json
+from common import ROOT, dataset_params, load_params, start_from_parent, write_json
 
 CHECKPOINTS = Path("models/segmenter")
 
@@ -29,13 +28,11 @@ def main() -> None:
     stage = params["train_segmenter"]
     L.seed_everything(stage["seed"], workers=True)
     prepared = Path("data/prepared") / name
-    parent = read_parent(PARENTS / "segmenter.json")
-    lineage = parent.tags() if parent else {}
-    tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"} | lineage
     inputs = stage["model"].get("inputs", "rgb")
     module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
-    if parent:
-        load_parent(module.model, parent_state(parent, use_store(ROOT)), parent.uri)
+    parent = start_from_parent("segmenter", module.model)
+    lineage = parent.tags() if parent else {}
+    tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"} | lineage
     result = fit(
         module,
         SegmentationDataModule(

@@ -13,7 +13,7 @@ import torch
 from maskgd import cli
 from maskgd.lineage import ParentError, load_parent, parent_state, resolve_parent
 from maskgd.models.detector import DetectorConfig, build_detector
-from maskgd.models.weights import WeightsError
+from maskgd.models.weights import WeightsError, apply_weights
 from maskgd.registry import CHAMPION, describe, promote
 from maskgd.tracking import SEGMENTER, experiment_id, register_pytorch_model, use_store
 from maskgd.training.run import FreezeFirstEpochs
@@ -58,7 +58,7 @@ def test_a_fine_tuning_starts_from_the_version_its_alias_names_now_and_says_so(m
     child = tiny_segmenter(seed=1)
     parents_loss = validation_loss(parent_module, prepared_root)
     assert validation_loss(child, prepared_root) != pytest.approx(parents_loss)
-    load_parent(child.model, parent_state(parent, client), parent.uri)
+    load_parent(child.model, parent, client)
     assert validation_loss(child, prepared_root) == pytest.approx(parents_loss, abs=1e-6)
     # Registered, the child names its parent, in the registry's listing and in `maskgd models`.
     second = register(mlflow_root, child.model, tags=parent.tags())
@@ -90,7 +90,7 @@ def test_a_checkpoint_parent_is_fixed_by_its_hash(tmp_path):
     parent = resolve_parent(str(tmp_path))  # a stage's folder: its best.ckpt
     assert parent.uri == str(path.resolve()) and len(parent.sha256) == 64
     child = tiny_segmenter(seed=1)
-    load_parent(child.model, parent_state(parent), parent.uri)
+    load_parent(child.model, parent)
     for key, value in module.model.state_dict().items():
         torch.testing.assert_close(child.model.state_dict()[key], value)
     path.write_bytes(path.read_bytes() + b"\0")  # rewritten after it was resolved
@@ -101,14 +101,15 @@ def test_a_checkpoint_parent_is_fixed_by_its_hash(tmp_path):
 def test_a_parent_of_another_architecture_is_refused_with_what_differs():
     colour_only = tiny_segmenter(seed=0, inputs="rgb").model.state_dict()
     with pytest.raises(WeightsError, match=r"encoder\.features\.0\.weight: parent \[8, 3, 3, 3\], .*rgb / rgbh"):
-        load_parent(tiny_segmenter(seed=0, inputs="rgbh").model, colour_only, "models:/maskgd-segmenter/1")
+        apply_weights(tiny_segmenter(seed=0, inputs="rgbh").model, colour_only, "models:/maskgd-segmenter/1", "parent")
     small = dict(depth=18, image_size=64, anchor_sizes=(8.0, 16.0, 32.0))
     nineteen = build_detector(DetectorConfig(**small, angle_bins=19)).state_dict()
     refused = r"models:/maskgd-grasp/2: .*cls_score\.weight: parent \[20, 512\].*angle_bins"
     with pytest.raises(WeightsError, match=refused):
-        load_parent(build_detector(DetectorConfig(**small, angle_bins=12)), nineteen, "models:/maskgd-grasp/2")
+        twelve = build_detector(DetectorConfig(**small, angle_bins=12))
+        apply_weights(twelve, nineteen, "models:/maskgd-grasp/2", "parent")
     with pytest.raises(WeightsError, match="missing from the parent"):
-        load_parent(build_detector(DetectorConfig(**small)), {}, "empty.ckpt")
+        apply_weights(build_detector(DetectorConfig(**small)), {}, "empty.ckpt", "parent")
 
 
 class Snapshots(L.Callback):

@@ -11,6 +11,7 @@ nothing else. The parent's network is loaded into the new one only where every t
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import re
 from dataclasses import asdict, dataclass
@@ -25,13 +26,6 @@ if TYPE_CHECKING:
     from torch import nn
 
 _REGISTRY_URI = re.compile(r"^models:/(?P<name>[^/@]+)(?:@(?P<alias>[^/@]+)|/(?P<version>\d+))$")
-
-# Which setting usually explains a tensor that does not fit, by where it sits in the network.
-_HINTS = {
-    "box_predictor.cls_score": "another angle_bins",
-    "box_predictor.bbox_pred": "another angle_bins",
-    "encoder.features.0.weight": "other inputs (rgb / rgbh)",
-}
 
 
 class ParentError(LookupError):
@@ -51,8 +45,7 @@ class Parent:
 
     def tags(self) -> dict[str, str]:
         """The MLflow tags a run (and a registered version) started from this parent carries."""
-        fields = {"init_from": self.init_from, "uri": self.uri, "model": self.model, "version": self.version}
-        return {f"parent.{k}": v for k, v in (fields | {"run_id": self.run_id, "sha256": self.sha256}).items() if v}
+        return {f"parent.{k}": v for k, v in asdict(self).items() if v}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -120,40 +113,19 @@ def parent_state(parent: Parent, client: MlflowClient | None = None) -> dict[str
         except MlflowException as error:
             raise ParentError(f"{parent.uri}: cannot load the registered model ({error.message})") from error
     path = Path(parent.uri)
-    if hashlib.sha256(path.read_bytes()).hexdigest() != parent.sha256:
+    content = path.read_bytes()  # read once: hashed, then loaded
+    if hashlib.sha256(content).hexdigest() != parent.sha256:
         raise ParentError(f"{path}: changed since init_from was resolved; resolve it again")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+        state = torch.load(io.BytesIO(content), map_location="cpu", weights_only=False)["state_dict"]
     except Exception as error:  # truncated, not a Lightning checkpoint
         raise ParentError(f"{path}: not a readable Lightning checkpoint ({error})") from error
     return {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
 
 
-def load_parent(network: nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
-    """Load ``state`` into ``network``, refusing (with the tensors and shapes that differ) a parent
-    of another architecture."""
-    from maskgd.models.weights import WeightsError
+def load_parent(network: nn.Module, parent: Parent, client: MlflowClient | None = None) -> None:
+    """Start ``network`` from ``parent``'s weights; a parent of another architecture is refused with
+    the tensors that differ (:func:`maskgd.models.weights.apply_weights`)."""
+    from maskgd.models.weights import apply_weights
 
-    own = network.state_dict()
-    differ = [
-        f"{key}: parent {list(state[key].shape)}, this network {list(tensor.shape)}"
-        + next((f" ({hint}?)" for part, hint in _HINTS.items() if part in key), "")
-        for key, tensor in own.items()
-        if key in state and state[key].shape != tensor.shape
-    ]
-    missing = sorted(own.keys() - state.keys())
-    unexpected = sorted(state.keys() - own.keys())
-    if differ or missing or unexpected:
-        problems = differ[:3]
-        if len(differ) > 3:
-            problems.append(f"{len(differ) - 3} more tensors of other shapes")
-        if missing:
-            problems.append(f"missing from the parent: {_first(missing)}")
-        if unexpected:
-            problems.append(f"not in this network: {_first(unexpected)}")
-        raise WeightsError(f"{source}: the parent does not fit this network; " + "; ".join(problems))
-    network.load_state_dict(state, strict=True)
-
-
-def _first(keys: list[str], shown: int = 3) -> str:
-    return ", ".join(keys[:shown]) + (f" and {len(keys) - shown} more" if len(keys) > shown else "")
+    apply_weights(network, parent_state(parent, client), parent.uri, name="parent")

@@ -238,15 +238,15 @@ def read_cornell(root: Path, strict: bool = False) -> GraspDataset:
                 rgb_path=rgb_path,
                 grasps=grasps,
                 negatives=negatives,
-                depth_path=_first_existing(folder / f"pcd{image_id}d.tiff", folder / f"pcd{image_id}.txt"),
-                mask_path=_first_existing(folder / f"pcd{image_id}r.json", folder / f"pcd{image_id}mask.png"),
+                depth_path=first_existing(folder / f"pcd{image_id}d.tiff", folder / f"pcd{image_id}.txt"),
+                mask_path=first_existing(folder / f"pcd{image_id}r.json", folder / f"pcd{image_id}mask.png"),
                 background_path=backgrounds.get(background_name) if background_name else None,
             )
         )
     return dataset
 
 
-def _first_existing(*paths: Path) -> Path | None:
+def first_existing(*paths: Path) -> Path | None:
     return next((path for path in paths if path.exists()), None)
 
 

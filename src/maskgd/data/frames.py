@@ -22,7 +22,7 @@ import csv
 import json
 from pathlib import Path
 
-from maskgd.data.cornell import load_cornell_sample, read_rectangles
+from maskgd.data.cornell import first_existing, load_cornell_sample, read_rectangles
 from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry, Skipped
 from maskgd.grasp import Grasp
 
@@ -75,17 +75,17 @@ def read_frames(root: Path, strict: bool = False) -> GraspDataset:
     for image in images:
         stem = image.with_suffix("")
         csv_path, corners_path = Path(f"{stem}_grasps.csv"), Path(f"{stem}cpos.txt")
-        drawing, depth = stem.with_suffix(".json"), Path(f"{stem}_depth.tiff")
+        drawing, depth = first_existing(stem.with_suffix(".json")), first_existing(Path(f"{stem}_depth.tiff"))
         try:
             if csv_path.exists():
-                grasps, dropped = read_grasp_csv(csv_path)
+                grasp_path, (grasps, dropped) = csv_path, read_grasp_csv(csv_path)
             elif corners_path.exists():
-                grasps, dropped = read_rectangles(corners_path)
+                grasp_path, (grasps, dropped) = corners_path, read_rectangles(corners_path)
             else:
                 raise DatasetError(f"{image}: no grasp file ({csv_path.name} or {corners_path.name})")
             if not grasps:
-                raise DatasetError(f"{csv_path if csv_path.exists() else corners_path}: no usable grasp")
-            object_name = _object_name(drawing) if drawing.exists() else None
+                raise DatasetError(f"{grasp_path}: no usable grasp")
+            object_name = _object_name(drawing) if drawing else None
         except DatasetError as error:
             if strict:
                 raise
@@ -93,7 +93,7 @@ def read_frames(root: Path, strict: bool = False) -> GraspDataset:
             continue
         frame_id = str(stem.relative_to(root)).replace("/", "_")
         unnamed += object_name is None
-        without_depth += not depth.exists()
+        without_depth += depth is None
         dataset.dropped_rectangles += dropped
         dataset.entries.append(
             SampleEntry(
@@ -101,8 +101,8 @@ def read_frames(root: Path, strict: bool = False) -> GraspDataset:
                 object_id=object_name or frame_id,
                 rgb_path=image,
                 grasps=grasps,
-                depth_path=depth if depth.exists() else None,
-                mask_path=drawing if drawing.exists() else None,
+                depth_path=depth,
+                mask_path=drawing,
             )
         )
     if unnamed:

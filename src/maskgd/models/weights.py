@@ -42,9 +42,38 @@ def load_weights(spec: str | None, imagenet: WeightsEnum) -> dict[str, torch.Ten
         raise WeightsError(f"{path}: not a readable state dict ({error})") from error
 
 
-def apply_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str) -> None:
-    """Load ``state`` into ``module`` strictly, with an error that names the weights' source."""
-    try:
-        module.load_state_dict(state, strict=True)
-    except RuntimeError as error:
-        raise WeightsError(f"{source}: weights do not fit this network ({str(error).splitlines()[0]})") from error
+# Which setting usually explains a tensor that does not fit, by where it sits in the network.
+_HINTS = {
+    "box_predictor.cls_score": "another angle_bins",
+    "box_predictor.bbox_pred": "another angle_bins",
+    "encoder.features.0.weight": "other inputs (rgb / rgbh)",
+}
+
+
+def apply_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str, name: str = "weights") -> None:
+    """Load ``state`` into ``module`` strictly. Weights of another architecture are refused with an
+    error naming their ``source`` and the tensors that differ (shapes, missing, extra), the weights
+    called ``name`` there (``parent`` for a fine-tuning's)."""
+    own = module.state_dict()
+    differ = [
+        f"{key}: {name} {list(state[key].shape)}, this network {list(tensor.shape)}"
+        + next((f" ({hint}?)" for part, hint in _HINTS.items() if part in key), "")
+        for key, tensor in own.items()
+        if key in state and state[key].shape != tensor.shape
+    ]
+    missing = sorted(own.keys() - state.keys())
+    unexpected = sorted(state.keys() - own.keys())
+    if differ or missing or unexpected:
+        problems = differ[:3]
+        if len(differ) > 3:
+            problems.append(f"{len(differ) - 3} more tensors of other shapes")
+        if missing:
+            problems.append(f"missing from the {name}: {_first(missing)}")
+        if unexpected:
+            problems.append(f"not in this network: {_first(unexpected)}")
+        raise WeightsError(f"{source}: weights do not fit this network; " + "; ".join(problems))
+    module.load_state_dict(state, strict=True)
+
+
+def _first(keys: list[str], shown: int = 3) -> str:
+    return ", ".join(keys[:shown]) + (f" and {len(keys) - shown} more" if len(keys) > shown else "")
