@@ -19,9 +19,12 @@ train_grasp.model.image_size: 600     # Chu upscales the view to 600 px
 train_grasp.model.anchor_sizes: [128, 256, 512]   # scales 8, 16, 32 of the stride 16
 train_grasp.model.aspect_ratios: [0.5, 1.0, 2.0]
 train_grasp.model.rpn_batch_size_per_image: 256
+train_grasp.model.rpn_pre_nms_top_n_train: 2000
+train_grasp.model.rpn_pre_nms_top_n_test: 1000
 train_grasp.model.rpn_post_nms_top_n_train: 2000
 train_grasp.model.rpn_post_nms_top_n_test: 300
 train_grasp.model.sampled_rois: 128
+train_grasp.model.roi_sampling_ratio: 2
 train_grasp.model.positive_fraction: 0.25
 train_grasp.optimizer: sgd
 train_grasp.lr: 0.0001

@@ -48,7 +48,10 @@ class DetectorConfig:
     """``image_size``: the side the detector's transform resizes inputs to (Chu upscales to 600);
     ``anchor_sizes`` and ``aspect_ratios`` (height / width) in those pixels; ``sampled_rois``:
     proposals per image the box head trains on (its cost grows with them), at most
-    ``positive_fraction`` of them grasps."""
+    ``positive_fraction`` of them grasps; ``rpn_pre_nms_top_n_*``: the best-scored anchors the
+    proposal network's NMS ranks (its CPU cost grows with their square); ``roi_sampling_ratio``:
+    RoIAlign's samples per bin and axis (torchvision's 2; a grasp box spans a few cells of the
+    stride-16 map, so its 7x7 bins already sample each cell several times)."""
 
     depth: int = 101
     pretrained: str = "none"
@@ -57,9 +60,12 @@ class DetectorConfig:
     anchor_sizes: tuple[float, float, float] = (32.0, 64.0, 128.0)
     aspect_ratios: tuple[float, float, float] = (0.5, 1.0, 2.0)
     rpn_batch_size_per_image: int = 256
+    rpn_pre_nms_top_n_train: int = 2000
+    rpn_pre_nms_top_n_test: int = 1000
     rpn_post_nms_top_n_train: int = 2000
     rpn_post_nms_top_n_test: int = 300
     sampled_rois: int = 128
+    roi_sampling_ratio: int = 2
     positive_fraction: float = 0.25
     nms_thresh: float = 0.3
     detections_per_img: int = 20
@@ -128,7 +134,7 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
     if state is not None:
         apply_weights(net, state, config.pretrained)
     backbone, box_head = _Backbone(net), _Layer4Head(net)
-    roi_pool = MultiScaleRoIAlign(featmap_names=["0"], output_size=7, sampling_ratio=2)
+    roi_pool = MultiScaleRoIAlign(featmap_names=["0"], output_size=7, sampling_ratio=config.roi_sampling_ratio)
     predictor = FastRCNNPredictor(box_head.out_channels, config.angle_bins + 1)
     box_settings = dict(
         fg_iou_thresh=0.5,
@@ -148,6 +154,8 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
             sizes=(tuple(config.anchor_sizes),), aspect_ratios=(tuple(config.aspect_ratios),)
         ),
         rpn_batch_size_per_image=config.rpn_batch_size_per_image,
+        rpn_pre_nms_top_n_train=config.rpn_pre_nms_top_n_train,
+        rpn_pre_nms_top_n_test=config.rpn_pre_nms_top_n_test,
         rpn_post_nms_top_n_train=config.rpn_post_nms_top_n_train,
         rpn_post_nms_top_n_test=config.rpn_post_nms_top_n_test,
         box_roi_pool=roi_pool,
