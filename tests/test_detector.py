@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import lightning as L
 import mlflow
 import pytest
@@ -103,6 +105,9 @@ def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root,
     best = GraspLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").eval()
     version = register_pytorch_model(mlflow_root, result.run_id, best.model, GRASP)
     loaded = mlflow.pytorch.load_model(f"models:/{GRASP}/{version.version}").eval()
+    # The detector's environment names torchvision (MLflow's inference of it did not).
+    requirements = mlflow.pyfunc.get_model_dependencies(f"models:/{GRASP}/{version.version}")
+    assert {"torch", "torchvision"} <= set(Path(requirements).read_text().split())
     val = datamodule.val_set
     inputs = [val[i][0] for i in range(len(val))]
     with torch.no_grad():

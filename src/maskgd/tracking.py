@@ -103,6 +103,12 @@ def make_logger(
     )
 
 
+# What a registered network needs beside the project's own classes (which the project's environment
+# provides). Stated, not inferred: MLflow's inference loads the model in a subprocess (seconds per
+# training stage) and, for a detector, left torchvision out.
+TORCH_MODEL_REQUIREMENTS = ["torch", "torchvision", "numpy"]
+
+
 def register_pytorch_model(
     root: Path, run_id: str, model, name: str, tags: dict[str, str] | None = None
 ) -> ModelVersion:
@@ -114,7 +120,13 @@ def register_pytorch_model(
     """
     client = use_store(root)
     with mlflow.start_run(run_id=run_id):
-        info = mlflow.pytorch.log_model(model, name="model", serialization_format="pickle", registered_model_name=name)
+        info = mlflow.pytorch.log_model(
+            model,
+            name="model",
+            serialization_format="pickle",
+            pip_requirements=TORCH_MODEL_REQUIREMENTS,
+            registered_model_name=name,
+        )
     for key, value in (tags or {}).items():
         client.set_model_version_tag(name, info.registered_model_version, key, value)
     return client.get_model_version(name, info.registered_model_version)
