@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import yaml
 
+from maskgd.data.cornell import write_rectangles
 from maskgd.data.synthetic import SyntheticConfig, generate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -158,3 +162,30 @@ TINY_TRAINING = {
     "evaluate.latency_images": 3,
     "evaluate.overlays": 1,
 }
+
+
+def outer_contours(mask: np.ndarray) -> tuple[np.ndarray, ...]:
+    return cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]
+
+
+def write_frame(dataset, index: int, folder: Path, name: str, corners: bool = False, depth: bool = True) -> None:
+    """One Jacquard sample as a user's frame: the image, its outline drawn as a LabelMe polygon
+    labelled with the object, the grasps as CSV (or Cornell corners), the depth map."""
+    sample = dataset[index]
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copy(sample.path, folder / f"{name}.png")
+    shapes = [
+        {"label": sample.object_id, "shape_type": "polygon", "points": c[:, 0].tolist()}
+        for c in outer_contours(sample.mask)
+        if len(c) >= 3
+    ]
+    height, width = sample.mask.shape
+    drawing = {"shapes": shapes, "imageHeight": height, "imageWidth": width, "imagePath": f"{name}.png"}
+    (folder / f"{name}.json").write_text(json.dumps(drawing))
+    if corners:
+        write_rectangles(folder / f"{name}cpos.txt", sample.grasps)
+    else:
+        rows = "".join(f"{g.x},{g.y},{g.theta},{g.w},{g.h}\n" for g in sample.grasps)
+        (folder / f"{name}_grasps.csv").write_text("x,y,theta,w,h\n" + rows)
+    if depth:
+        shutil.copy(dataset.entries[index].depth_path, folder / f"{name}_depth.tiff")

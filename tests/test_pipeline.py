@@ -8,21 +8,26 @@ import shutil
 import sys
 from pathlib import Path
 
+import pytest
+import torch
 import yaml
 
 from maskgd.baselines import principal_axis_grasp
+from maskgd.data import read_dataset
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
 from maskgd.evaluation import top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import top1_accuracy
+from maskgd.pipeline import Pipeline
 from maskgd.registry import promote
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
+from maskgd.training.segmentation import SegmenterLitModule
 
-from conftest import JACQUARD_SAMPLES, TINY_TRAINING, dvc, run, set_param
+from conftest import JACQUARD_SAMPLES, REPO, TINY_TRAINING, dvc, run, set_param, write_frame
 
 
 def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
@@ -180,3 +185,64 @@ def test_switching_dataset_is_one_parameter(project, jacquard_root):
     run([sys.executable, "-m", "dvc", "repro", "download"], project)
     manifest = json.loads((project / "data/raw/jacquard_samples.manifest.json").read_text())
     assert manifest["format"] == "jacquard" and manifest["samples"] == 28 and manifest["objects"] == 6
+
+
+@pytest.mark.slow  # about 4 minutes: a tiny synthetic run, then the whole pipeline again on the frames
+def test_a_users_frames_fine_tune_the_champions_into_the_promoted_pipeline(project, jacquard_root, tmp_path):
+    """The README's recipe for a user's own frames, as one run: the synthetic champions, then the
+    fine-tuning profile on a folder of frames (the real Jacquard samples, labelled as a user would:
+    LabelMe outlines, grasp CSVs, depth beside them), then `maskgd predict` on one of them."""
+    for key, value in TINY_TRAINING.items():
+        set_param(project, key, value)
+    jacquard = read_dataset(jacquard_root, "jacquard")
+    frames = tmp_path / "my_frames"
+    for index in range(len(jacquard)):
+        write_frame(jacquard, index, frames, f"shot_{index:03d}")
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    params["datasets"]["my_frames"] = {
+        "format": "frames",
+        "source": "path",
+        "path": str(frames),
+        "masks": "shipped",
+        "depth_range_m": [1.2, 1.6],
+        "crop": None,
+    }
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qam", "tiny training, my frames"], project)
+    dvc(project, "repro")  # step 1: the synthetic champions, version 1 of each
+
+    profile = run([sys.executable, "pipelines/overrides.py", str(REPO / "profiles/finetune.yaml")], project).stdout
+    tiny = [f"-S {key}={json.dumps(value, separators=(',', ':'))}" for key, value in TINY_TRAINING.items()]
+    # The profile's 20 views and full-size segmenter, cut back to the tiny run's (later -S win).
+    tiny += ["-S augment.copies=2", "-S train_segmenter.model.input_size=48", "-S dataset=my_frames"]
+    dvc(project, "exp", "run", "-n", "my-frames", *" ".join([profile, *tiny]).split())
+
+    assert json.loads((project / "data/raw/my_frames.manifest.json").read_text())["samples"] == len(jacquard)
+    client = use_store(project)
+    for name, metrics in (
+        (SEGMENTER, "train_segmenter"),
+        (GRASP, "train_grasp_maskgd"),
+        (GRASP_WHOLE_IMAGE, "train_grasp_whole_image"),
+    ):
+        tuned = json.loads((project / f"metrics/{metrics}.json").read_text())
+        assert (tuned["parent"], str(tuned["registered_version"])) == (f"models:/{name}/1", "2")
+        assert client.get_model_version(name, "2").tags["parent.version"] == "1"
+    evaluation = json.loads((project / "metrics/evaluate.json").read_text())
+    assert evaluation["image_wise"]["images"] + evaluation["object_wise"]["images"] > 0
+    assert "real_frames" not in evaluation  # they trained: the profile turns the zero-shot check off
+    # An evaluation on another split replaces the champion: the fine-tuned pipeline is the one served.
+    assert str(client.get_model_version_by_alias(PIPELINE, "champion").version) == "2"
+    listed = run([str(Path(sys.executable).parent / "maskgd"), "models", "--root", str(project)], project).stdout
+    assert f"{SEGMENTER}/1" in listed and f"{GRASP}/1" in listed
+
+    shot = frames / "shot_000.png"
+    maskgd = [str(Path(sys.executable).parent / "maskgd"), "predict", str(shot), "--root", str(project)]
+    run([*maskgd, "--depth", str(frames / "shot_000_depth.tiff"), "--out", str(tmp_path / "shot.json")], project)
+    (answer,) = json.loads((tmp_path / "shot.json").read_text())["images"]
+    assert "error" not in answer and (answer["width"], answer["height"]) == (1024, 1024)
+    # What answered is the fine-tuned pipeline: the champion's networks are the frames run's checkpoints.
+    served = Pipeline.from_registry(f"models:/{PIPELINE}@champion", project)
+    for network, checkpoint in ((served.segmenter, "segmenter"), (served.detector, "grasp")):
+        module = SegmenterLitModule if checkpoint == "segmenter" else GraspLitModule
+        trained = load_trained(module, project / "models" / checkpoint).model.state_dict()
+        assert all(torch.equal(value, trained[key]) for key, value in network.state_dict().items())
