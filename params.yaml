@@ -137,12 +137,15 @@ train_grasp:
     anchor_sizes: [16, 32, 64]    # 3 scales ...
     aspect_ratios: [0.25, 0.5, 1.0]  # ... x 3 aspect ratios (height / width)
     rpn_batch_size_per_image: 128
-    rpn_pre_nms_top_n_train: 1000  # of 2,304 anchors: NMS over all of them was 12% of a step
+    # torchvision's: 1,000 anchors into training's NMS and RoIAlign at 1 sample a bin make a step
+    # 14% faster, but a trial run lost 10 points image-wise and 4 of 12 fine-tuned Jacquard frames
+    # (docs/benchmarks.md), so the defaults stay until seeds tell noise from effect.
+    rpn_pre_nms_top_n_train: 2000
     rpn_pre_nms_top_n_test: 1000
     rpn_post_nms_top_n_train: 300
     rpn_post_nms_top_n_test: 30
     sampled_rois: 16              # RoIs per image through layer4 in training: its main cost
-    roi_sampling_ratio: 1         # RoIAlign samples per bin and axis: 1 of torchvision's 2 (see benchmarks)
+    roi_sampling_ratio: 2         # RoIAlign samples per bin and axis
     positive_fraction: 0.5        # of them at most this share grasps, the rest background
     nms_thresh: 0.3
     detections_per_img: 10

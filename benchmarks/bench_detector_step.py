@@ -1,9 +1,9 @@
 """One training step of the grasp detector, as the train_grasp stage takes it, and where its time goes.
 
-Builds the detector of params.yaml's ``train_grasp.model`` twice: once as it is, once with
-torchvision's values for the knobs that cost most on a CPU (2,000 anchors into the proposal
-network's NMS, RoIAlign at 2 x 2 samples per bin), and times bf16-autocast training steps (forward,
-backward, AdamW) of one batch of the stage's size on both, alternating, so that the machine's drift
+Builds the detector of params.yaml's ``train_grasp.model`` twice: once as it is (torchvision's
+2,000 anchors into the proposal network's NMS, RoIAlign at 2 x 2 samples per bin), once with the
+cheaper values of those two knobs (1,000 anchors, 1 sample per bin), and times bf16-autocast training steps (forward,
+backward, the stage's AdamW) of one batch of the stage's size on both, alternating, so that the machine's drift
 falls on both alike. Then the PyTorch profiler's self time of NMS, RoIAlign's backward and the
 convolutions, per step. The inputs are fixed random views with grasp-sized boxes: the time of a step
 does not depend on what the image shows, only on how many proposals survive NMS, which is highest
@@ -25,10 +25,11 @@ import yaml
 from torch.profiler import ProfilerActivity, profile
 
 from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import adamw
 
 from common import REPO, context
 
-TORCHVISION_KNOBS = {"rpn_pre_nms_top_n_train": 2000, "roi_sampling_ratio": 2}
+CHEAPER_KNOBS = {"rpn_pre_nms_top_n_train": 1000, "roi_sampling_ratio": 1}
 PROFILED = {"nms": "torchvision::nms", "roi_align_backward": "torchvision::_roi_align_backward"}
 
 
@@ -51,7 +52,7 @@ class Stepper:
     def __init__(self, model_params: dict, lr: float) -> None:
         torch.manual_seed(0)
         self.module = GraspLitModule(model=model_params).train()
-        self.optimizer = torch.optim.AdamW(self.module.parameters(), lr)
+        self.optimizer = adamw(self.module.parameters(), lr, weight_decay=1e-4)
 
     def __call__(self, images, targets) -> None:
         torch.manual_seed(1)  # the same anchors and RoIs sampled every step
@@ -82,7 +83,7 @@ def main() -> None:
     view = params["augment"]["size"]
     configurations = {
         "params.yaml": stage["model"],
-        "torchvision's pre-NMS 2000 and sampling ratio 2": stage["model"] | TORCHVISION_KNOBS,
+        "pre-NMS 1000 and sampling ratio 1": stage["model"] | CHEAPER_KNOBS,
     }
     steppers = {name: Stepper(model, stage["lr"]) for name, model in configurations.items()}
     images, targets = batch(stage["batch_size"], view)
@@ -97,7 +98,7 @@ def main() -> None:
         name: {
             "median_step_ms": round(1000 * statistics.median(times[name]), 1),
             "profiler_self_ms_per_step": profiled_ms(stepper, images, targets, steps=8),
-            **{key: configurations[name][key] for key in TORCHVISION_KNOBS},
+            **{key: configurations[name][key] for key in CHEAPER_KNOBS},
         }
         for name, stepper in steppers.items()
     }

@@ -50,8 +50,9 @@ class DetectorConfig:
     proposals per image the box head trains on (its cost grows with them), at most
     ``positive_fraction`` of them grasps; ``rpn_pre_nms_top_n_*``: the best-scored anchors the
     proposal network's NMS ranks (its CPU cost grows with their square); ``roi_sampling_ratio``:
-    RoIAlign's samples per bin and axis (torchvision's 2; a grasp box spans a few cells of the
-    stride-16 map, so its 7x7 bins already sample each cell several times)."""
+    RoIAlign's samples per bin and axis. Both are torchvision's by default; on a CPU the NMS and
+    RoIAlign's backward are single-threaded, and smaller values make a step cheaper
+    (``benchmarks/bench_detector_step.py``)."""
 
     depth: int = 101
     pretrained: str = "none"

@@ -22,7 +22,7 @@ from maskgd.masks import whiten
 from maskgd.metrics import image_successes
 from maskgd.models.detector import DetectorConfig, build_detector, top1
 from maskgd.overlays import draw_grasps
-from maskgd.training.run import log_epoch_overlay, to_uint8_image
+from maskgd.training.run import adamw, log_epoch_overlay, to_uint8_image
 
 WHITENING = ("labels", "predicted", "none")
 
@@ -182,7 +182,7 @@ class GraspLitModule(L.LightningModule):
                 parameters, lr=self.hparams.lr, momentum=0.9, weight_decay=self.hparams.weight_decay
             )
         else:
-            optimizer = torch.optim.AdamW(parameters, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+            optimizer = adamw(parameters, self.hparams.lr, self.hparams.weight_decay)
         total = max(1, int(self.trainer.estimated_stepping_batches))
         warmup = min(self.hparams.warmup_steps, total // 2)
 

@@ -16,7 +16,7 @@ from maskgd.data.prepared import read_index, read_view
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
 from maskgd.segment import height_channel
-from maskgd.training.run import log_epoch_overlay, to_uint8_image
+from maskgd.training.run import adamw, log_epoch_overlay, to_uint8_image
 
 
 class MaskDataset(Dataset):
@@ -180,6 +180,6 @@ class SegmenterLitModule(L.LightningModule):
         )
 
     def configure_optimizers(self):
-        optimizer = torch.optim.AdamW(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        optimizer = adamw(self.parameters(), self.hparams.lr, self.hparams.weight_decay)
         scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, self.trainer.max_epochs))
         return {"optimizer": optimizer, "lr_scheduler": scheduler}
