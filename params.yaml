@@ -137,9 +137,9 @@ train_grasp:
     anchor_sizes: [16, 32, 64]    # 3 scales ...
     aspect_ratios: [0.25, 0.5, 1.0]  # ... x 3 aspect ratios (height / width)
     rpn_batch_size_per_image: 128
-    # torchvision's: 1,000 anchors into training's NMS and RoIAlign at 1 sample a bin make a step
-    # 14% faster, but a trial run lost 10 points image-wise and 4 of 12 fine-tuned Jacquard frames
-    # (docs/benchmarks.md), so the defaults stay until seeds tell noise from effect.
+    # torchvision's values (the paper's setting). 1,000 anchors into training's NMS and RoIAlign at
+    # 1 sample a bin make a CPU step about 14% faster; their effect on accuracy is within what
+    # separates two runs (docs/benchmarks.md), so it is not known.
     rpn_pre_nms_top_n_train: 2000
     rpn_pre_nms_top_n_test: 1000
     rpn_post_nms_top_n_train: 300

@@ -2,12 +2,13 @@
 
 Builds the detector of params.yaml's ``train_grasp.model`` twice: once as it is (torchvision's
 2,000 anchors into the proposal network's NMS, RoIAlign at 2 x 2 samples per bin), once with the
-cheaper values of those two knobs (1,000 anchors, 1 sample per bin), and times bf16-autocast training steps (forward,
-backward, the stage's AdamW) of one batch of the stage's size on both, alternating, so that the machine's drift
-falls on both alike. Then the PyTorch profiler's self time of NMS, RoIAlign's backward and the
-convolutions, per step. The inputs are fixed random views with grasp-sized boxes: the time of a step
-does not depend on what the image shows, only on how many proposals survive NMS, which is highest
-for an untrained network like this one.
+cheaper values of those two knobs (1,000 anchors, 1 sample per bin), and times bf16-autocast
+training steps (forward, backward, the stage's AdamW) of one batch of the stage's size on both,
+alternating, so that the machine's drift falls on both alike; then one AdamW step, fused (as the
+stages take it) and PyTorch's default per-tensor loop; then the PyTorch profiler's self time of
+NMS, RoIAlign's backward and the convolutions, per step. The inputs are fixed random views with
+grasp-sized boxes: the time of a step does not depend on what the image shows, only on how many
+proposals survive NMS, which is highest for an untrained network like this one.
 
     python benchmarks/bench_detector_step.py [--steps 20]
 """
@@ -74,6 +75,19 @@ def profiled_ms(stepper: Stepper, images, targets, steps: int) -> dict[str, floa
     return {name: round(ms, 1) for name, ms in shares.items()}
 
 
+def optimizer_step_ms(parameters: list[torch.Tensor], fused: bool, steps: int) -> float:
+    """The median time of one AdamW step over ``parameters`` (their gradients set), fused or
+    PyTorch's default per-tensor loop."""
+    optimizer = torch.optim.AdamW(parameters, 1e-3, weight_decay=1e-4, fused=fused or None)
+    times = []
+    for index in range(steps + 3):
+        start = time.perf_counter()
+        optimizer.step()
+        if index >= 3:
+            times.append(time.perf_counter() - start)
+    return round(1000 * statistics.median(times), 1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=20)
@@ -102,6 +116,13 @@ def main() -> None:
         }
         for name, stepper in steppers.items()
     }
+    parameters = [p.detach().clone() for p in steppers["params.yaml"].module.parameters()]
+    for parameter in parameters:
+        parameter.grad = torch.randn_like(parameter)
+    optimizer_ms = {
+        "adamw_default_loop": optimizer_step_ms(parameters, fused=False, steps=args.steps),
+        "adamw_fused (the stages')": optimizer_step_ms(parameters, fused=True, steps=args.steps),
+    }
     print(
         json.dumps(
             {
@@ -111,6 +132,7 @@ def main() -> None:
                 "view_px": view,
                 "steps_timed": args.steps,
                 "results": results,
+                "optimizer_step_ms": optimizer_ms,
             },
             indent=2,
         )
