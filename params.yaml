@@ -140,12 +140,12 @@ train_grasp:
     # torchvision's values (the paper's setting). 1,000 anchors into training's NMS and RoIAlign at
     # 1 sample a bin make a CPU step about 14% faster; their effect on accuracy is within what
     # separates two runs (docs/benchmarks.md), so it is not known.
-    rpn_pre_nms_top_n_train: 2000
+    rpn_pre_nms_top_n_train: 1000
     rpn_pre_nms_top_n_test: 1000
     rpn_post_nms_top_n_train: 300
     rpn_post_nms_top_n_test: 30
     sampled_rois: 16              # RoIs per image through layer4 in training: its main cost
-    roi_sampling_ratio: 2         # RoIAlign samples per bin and axis
+    roi_sampling_ratio: 1         # RoIAlign samples per bin and axis
     positive_fraction: 0.5        # of them at most this share grasps, the rest background
     nms_thresh: 0.3
     detections_per_img: 10
