@@ -137,9 +137,9 @@ train_grasp:
     anchor_sizes: [16, 32, 64]    # 3 scales ...
     aspect_ratios: [0.25, 0.5, 1.0]  # ... x 3 aspect ratios (height / width)
     rpn_batch_size_per_image: 128
-    # torchvision's values (the paper's setting). 1,000 anchors into training's NMS and RoIAlign at
-    # 1 sample a bin make a CPU step about 14% faster; their effect on accuracy is within what
-    # separates two runs (docs/benchmarks.md), so it is not known.
+    # 1,000 anchors into training's NMS and RoIAlign at 1 sample a bin: a CPU step 14% faster than
+    # torchvision's 2,000 and 2 (the paper profile's), with no loss over two runs of each
+    # (docs/benchmarks.md: the run-to-run spread is larger than any difference between them).
     rpn_pre_nms_top_n_train: 1000
     rpn_pre_nms_top_n_test: 1000
     rpn_post_nms_top_n_train: 300
