@@ -1,8 +1,8 @@
 """One training step of the grasp detector, as the train_grasp stage takes it, and where its time goes.
 
-Builds the detector of params.yaml's ``train_grasp.model`` twice: once as it is (torchvision's
-2,000 anchors into the proposal network's NMS, RoIAlign at 2 x 2 samples per bin), once with the
-cheaper values of those two knobs (1,000 anchors, 1 sample per bin), and times bf16-autocast
+Builds the detector of params.yaml's ``train_grasp.model`` twice: once with torchvision's values of
+the two knobs that cost most on a CPU (2,000 anchors into the proposal network's NMS, RoIAlign at
+2 x 2 samples per bin), once with the cheaper ones (1,000 anchors, 1 sample per bin), and times bf16-autocast
 training steps (forward, backward, the stage's AdamW) of one batch of the stage's size on both,
 alternating, so that the machine's drift falls on both alike; then one AdamW step, fused (as the
 stages take it) and PyTorch's default per-tensor loop; then the PyTorch profiler's self time of
@@ -30,6 +30,7 @@ from maskgd.training.run import adamw
 
 from common import REPO, context
 
+TORCHVISION_KNOBS = {"rpn_pre_nms_top_n_train": 2000, "roi_sampling_ratio": 2}
 CHEAPER_KNOBS = {"rpn_pre_nms_top_n_train": 1000, "roi_sampling_ratio": 1}
 PROFILED = {"nms": "torchvision::nms", "roi_align_backward": "torchvision::_roi_align_backward"}
 
@@ -96,8 +97,8 @@ def main() -> None:
     stage = params["train_grasp"]
     view = params["augment"]["size"]
     configurations = {
-        "params.yaml": stage["model"],
-        "pre-NMS 1000 and sampling ratio 1": stage["model"] | CHEAPER_KNOBS,
+        "torchvision's: pre-NMS 2000, sampling ratio 2": stage["model"] | TORCHVISION_KNOBS,
+        "pre-NMS 1000, sampling ratio 1": stage["model"] | CHEAPER_KNOBS,
     }
     steppers = {name: Stepper(model, stage["lr"]) for name, model in configurations.items()}
     images, targets = batch(stage["batch_size"], view)
@@ -116,7 +117,7 @@ def main() -> None:
         }
         for name, stepper in steppers.items()
     }
-    parameters = [p.detach().clone() for p in steppers["params.yaml"].module.parameters()]
+    parameters = [p.detach().clone() for p in next(iter(steppers.values())).module.parameters()]
     for parameter in parameters:
         parameter.grad = torch.randn_like(parameter)
     optimizer_ms = {
