@@ -21,7 +21,6 @@ low and is flagged rather than used.
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -31,6 +30,7 @@ import numpy as np
 from maskgd.data.images import write_mask
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, corners_from_array
+from maskgd.parallel import process_pool
 
 MASK_POLICIES = ("auto", "shipped")
 GRABCUT_SEED = 0
@@ -313,7 +313,7 @@ def label_dataset(
     out_dir.mkdir(parents=True, exist_ok=True)
     arguments = [(dataset.load, entry, policy, config, confidence_threshold, out_dir) for entry in dataset.entries]
     if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
+        with process_pool(workers) as pool:
             results = list(pool.map(_label_one, *zip(*arguments, strict=True), chunksize=8))
     else:
         results = [_label_one(*args) for args in arguments]

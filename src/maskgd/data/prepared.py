@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from maskgd.augment import AugmentConfig, View, ViewConfig, augment, build_augme
 from maskgd.data.images import read_depth, read_mask, read_rgb, write_depth, write_mask, write_rgb
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, from_array
+from maskgd.parallel import process_pool
 
 INDEX = "index.json"
 VIEW = "view.json"
@@ -160,7 +160,7 @@ def prepare_part(
     missing = sorted(wanted - {entry.sample_id for entry in entries})
     arguments = [(dataset.load, e, masks, view_config, copies, augment_config, seed, part_dir) for e in entries]
     if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
+        with process_pool(workers) as pool:
             results = list(pool.map(_prepare_sample, *zip(*arguments, strict=True), chunksize=4))
     else:
         results = [_prepare_sample(*args) for args in arguments]

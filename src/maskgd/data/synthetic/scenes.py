@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -42,6 +41,7 @@ from maskgd.data.synthetic.drawing import COLS, ROWS, fill, place, smooth_noise
 from maskgd.data.synthetic.labels import find_grasps
 from maskgd.data.synthetic.objects import ObjectSpec, make_object, texture
 from maskgd.grasp import Grasp
+from maskgd.parallel import process_pool
 
 _TABLE_DEPTH_M = 0.70 + 0.00006 * (ROWS - HEIGHT / 2) + 0.00002 * (COLS - WIDTH / 2)
 # The view a default 320-pixel centre crop sees: where distractors are put to be seen.
@@ -361,7 +361,7 @@ def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | No
     if workers == 1:
         results = [_generate_chunk(out_dir, config, chunk) for chunk in chunks]
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        with process_pool(workers) as pool:
             results = list(pool.map(_generate_chunk, [out_dir] * len(chunks), [config] * len(chunks), chunks))
     rows = sorted(row for chunk in results for row in chunk)
 
