@@ -135,7 +135,8 @@ def log_epoch_overlay(module: L.LightningModule, render: Callable[[], np.ndarray
 
 def adamw(parameters, lr: float, weight_decay: float) -> torch.optim.AdamW:
     """AdamW as both trainings use it: fused (one multi-threaded kernel per tensor, on a CPU too),
-    about 4x faster a step than PyTorch's default per-tensor loop for the detector's ResNet-18 here."""
+    2.4x faster a step than PyTorch's default per-tensor loop for the detector here
+    (``benchmarks/bench_detector_step.py``)."""
     return torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay, fused=True)
 
 
