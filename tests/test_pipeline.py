@@ -242,7 +242,9 @@ def test_a_users_frames_fine_tune_the_champions_into_the_promoted_pipeline(proje
     assert "error" not in answer and (answer["width"], answer["height"]) == (1024, 1024)
     # What answered is the fine-tuned pipeline: the champion's networks are the frames run's checkpoints.
     served = Pipeline.from_registry(f"models:/{PIPELINE}@champion", project)
-    for network, checkpoint in ((served.segmenter, "segmenter"), (served.detector, "grasp")):
-        module = SegmenterLitModule if checkpoint == "segmenter" else GraspLitModule
+    for network, module, checkpoint in (
+        (served.segmenter, SegmenterLitModule, "segmenter"),
+        (served.detector, GraspLitModule, "grasp"),
+    ):
         trained = load_trained(module, project / "models" / checkpoint).model.state_dict()
         assert all(torch.equal(value, trained[key]) for key, value in network.state_dict().items())

@@ -4,7 +4,6 @@ profile would otherwise add a key that no stage reads, and `dvc exp run` would r
 from __future__ import annotations
 
 import copy
-from pathlib import Path
 
 import pytest
 import yaml
@@ -16,7 +15,8 @@ from maskgd.models.detector import DetectorConfig
 from maskgd.models.segmenter import SegmenterConfig
 from maskgd.training.run import TrainerConfig
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import REPO
+
 PROFILES = sorted((REPO / "profiles").glob("*.yaml"))
 
 
