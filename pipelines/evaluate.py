@@ -24,6 +24,7 @@ from maskgd.data.images import read_depth, read_mask, read_rgb, write_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import read_image_families
 from maskgd.evaluation import (
+    MemoisedDetector,
     angle_confusion,
     measure_latency,
     ranked_examples,
@@ -80,7 +81,8 @@ def load_real_frames(frames: dict, view, segmenter) -> dict:
     segmenter's mask predicted here."""
     dataset = read_dataset(Path(frames["path"]).expanduser(), frames["format"])
     framing = replace(view, crop=frames["crop"])
-    views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in dataset if s.mask is not None]
+    samples = [s for s in dataset if s.mask is not None]
+    views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in samples]
     predicted = predict_masks(segmenter, [v.image for v in views], [v.depth for v in views])
     return {
         "truths": [v.grasps for v in views],
@@ -89,7 +91,7 @@ def load_real_frames(frames: dict, view, segmenter) -> dict:
         "whitened": [whiten(v.image, mask) for v, mask in zip(views, predicted, strict=True)],
         "true_masks": [v.mask for v in views],
         "predicted_masks": predicted,
-        "objects": sorted({s.object_id for s in dataset}),
+        "object_ids": [s.object_id for s in samples],
     }
 
 
@@ -102,7 +104,8 @@ def main() -> None:
     # The deployable pipeline (registered as `maskgd` below): its segmenter and detector are Mask-GD's rows.
     deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"))
     segmenter, maskgd = deployable.segmenter, deployable.detector
-    whole = load_trained(GraspLitModule, Path("models/grasp_whole_image")).model
+    # The multi-object test shows the whole-image detector each scene once per target: answered from memory.
+    whole = MemoisedDetector(load_trained(GraspLitModule, Path("models/grasp_whole_image")).model)
 
     heuristic, seed = stage["heuristic"], stage["seed"]
 
@@ -132,7 +135,11 @@ def main() -> None:
             # Timed below, once accuracy is done.
             latency_views = data["images"][: stage["latency_images"]], data["depths"][: stage["latency_images"]]
         predictions = predict_all(data)
-        metrics[kind] = score_methods(predictions, data["truths"], seed)
+        # A test of unseen objects: its interval resamples objects, not their views.
+        objects = [r.object_id for r in data["records"]] if kind == "object_wise" else None
+        metrics[kind] = score_methods(predictions, data["truths"], seed, objects)
+        if objects:
+            metrics[kind]["objects"] = len(set(objects))
         for key, values in predictions.items():
             pooled.setdefault(key, []).extend(values)
         pooled_truths += data["truths"]
@@ -174,11 +181,12 @@ def main() -> None:
         except (DatasetError, FileNotFoundError, ValueError) as error:
             metrics["real_frames"] = {"skipped": f"{frames['path']}: {error}"}
         else:
-            metrics["real_frames"] = score_methods(predict_all(data), data["truths"], seed) | {
+            objects = data["object_ids"]
+            metrics["real_frames"] = score_methods(predict_all(data), data["truths"], seed, objects) | {
                 "segmentation_iou": mean_mask_iou(data["predicted_masks"], data["true_masks"]),
                 "path": frames["path"],
                 "crop": frames["crop"],
-                "objects": len(data["objects"]),
+                "objects": len(set(objects)),
             }
 
     # The deployable pipeline on multi-object frames, each object the target in turn, beside the

@@ -6,12 +6,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from maskgd.baselines import principal_axis_grasp
 from maskgd.data.images import read_rgb
 from maskgd.data.synthetic import SyntheticConfig, fill, generate_multi_object, read_scene_objects
 from maskgd.data.synthetic.objects import annulus
-from maskgd.evaluation import angle_confusion, score_methods, summarise, target_successes, threshold_sweeps
+from maskgd.evaluation import (
+    MemoisedDetector,
+    angle_confusion,
+    score_methods,
+    summarise,
+    target_successes,
+    threshold_sweeps,
+)
 from maskgd.grasp import Grasp, encode_angle
 from maskgd.metrics import bootstrap_interval
 from maskgd.models.detector import ScoredGrasp
@@ -54,6 +62,49 @@ def test_bootstrap_interval_holds_the_accuracy_is_seeded_and_narrows_with_more_i
     # A binomial 95% interval for 40 images at 80% is about +-12 points.
     assert 0.15 < high - low < 0.35
     assert summarise({"m": few})["ci95"]["m"] == [round(low, 4), round(high, 4)]
+
+
+def test_an_interval_over_objects_counts_objects_not_their_views():
+    rng = np.random.default_rng(0)
+    # One view per object: resampling objects is resampling images, draw for draw.
+    singles = rng.random(40) < 0.8
+    assert bootstrap_interval(singles, groups=[f"{i:03d}" for i in range(40)]) == bootstrap_interval(singles)
+    # Ten objects of five views each, whose views succeed or fail together: ten pieces of evidence, not
+    # fifty, and the interval is about sqrt(5) times as wide as one over images would claim.
+    objects = np.repeat(np.arange(10), 5)
+    together = np.repeat(rng.random(10) < 0.7, 5)
+    images_low, images_high = bootstrap_interval(together)
+    objects_low, objects_high = bootstrap_interval(together, groups=objects)
+    assert objects_low <= together.mean() <= objects_high
+    assert 1.7 < (objects_high - objects_low) / (images_high - images_low) < 2.8
+    block = score_methods({"m": [None] * 4}, TRUTHS[:4], groups=["a", "a", "b", "b"])
+    assert block["interval_over"] == "objects" and score_methods({"m": [None]}, TRUTHS[:1])["interval_over"] == "images"
+    with pytest.raises(ValueError, match="3 group labels for 4"):
+        bootstrap_interval([True] * 4, groups=["a", "b", "c"])
+
+
+class CountingDetector(torch.nn.Module):
+    """Answers each image with its own mean, counting the images it was shown."""
+
+    def __init__(self):
+        super().__init__()
+        self.shown = 0
+
+    def forward(self, images):
+        self.shown += len(images)
+        return [{"scores": image.mean().reshape(1)} for image in images]
+
+
+def test_a_memoised_detector_answers_a_repeated_image_from_memory():
+    detector = CountingDetector()
+    memoised = MemoisedDetector(detector)
+    first, second = torch.zeros(3, 8, 8), torch.ones(3, 8, 8)
+    answers = memoised([first, second, first.clone()])
+    assert detector.shown == 2 and [float(a["scores"]) for a in answers] == [0.0, 1.0, 0.0]
+    assert [float(a["scores"]) for a in memoised([second, first])] == [1.0, 0.0] and detector.shown == 2
+    # Same bytes, another shape: another image.
+    memoised([torch.zeros(3, 4, 16)])
+    assert detector.shown == 3
 
 
 def test_threshold_sweeps_tighten_monotonically_and_cross_where_expected():

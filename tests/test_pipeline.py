@@ -71,7 +71,9 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     methods = {"maskgd", "maskgd_gt_mask", "whole_image", "heuristic", "heuristic_gt_mask"}
     assert metrics["background_shift"].pop("family") == "stone"
     for kind in ("image_wise", "object_wise", "pooled_test", "background_shift"):
-        assert set(metrics[kind]) == methods | {"ci95", "strict", "images"}
+        unseen_objects = {"objects"} if kind == "object_wise" else set()
+        assert set(metrics[kind]) == methods | {"ci95", "interval_over", "strict", "images"} | unseen_objects
+        assert metrics[kind]["interval_over"] == ("objects" if unseen_objects else "images")
         for method in methods:
             low, high = metrics[kind]["ci95"][method]
             assert low <= metrics[kind][method] <= high
@@ -90,12 +92,14 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert metrics["image_wise"]["maskgd_gt_mask"] == round(top1_accuracy(predicted, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0
     multi = metrics["multi_object"]
-    assert set(multi) == {"maskgd", "whole_image", "whole_image_on_target", "ci95", "targets"} and multi["targets"] >= 4
+    assert set(multi) == {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets"}
+    assert multi["targets"] >= 4
     assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
     assert set(metrics["segmentation_iou_by_family"]) <= set(metrics["training_families"])
     real = metrics["real_frames"]
     if JACQUARD_SAMPLES.exists():  # zero-shot: every real frame, each method's row, the mask's IoU
         assert real["images"] == 28 and set(real) >= methods | {"segmentation_iou", "ci95"}
+        assert real["objects"] == 6 and real["interval_over"] == "objects"
     else:
         assert "skipped" in real
     assert "Table III" in (project / "reports/evaluation.md").read_text()

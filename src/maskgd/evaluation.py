@@ -6,6 +6,7 @@ Every accuracy here goes through :mod:`maskgd.metrics`, the implementation train
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -45,20 +46,28 @@ PAPER = {
 STRICT = {"angle15": {"max_angle": 15.0}, "jaccard40": {"min_jaccard": 0.40}}
 
 
-def summarise(successes: dict[str, Sequence[bool]], seed: int = 0) -> dict:
-    """Accuracy and seeded bootstrap 95% interval of each method's successes (over images, or
-    targets), in one block of ``metrics/evaluate.json``."""
+def summarise(successes: dict[str, Sequence[bool]], seed: int = 0, groups: Sequence | None = None) -> dict:
+    """Accuracy and seeded bootstrap 95% interval of each method's successes, in one block of
+    ``metrics/evaluate.json``; the interval resamples images (or targets), or, given ``groups`` (each
+    image's object), whole objects (``interval_over`` says which)."""
     block: dict = {method: round(float(np.mean(s)) if len(s) else 0.0, 4) for method, s in successes.items()}
-    block["ci95"] = {method: [round(v, 4) for v in bootstrap_interval(s, seed=seed)] for method, s in successes.items()}
+    block["ci95"] = {
+        method: [round(v, 4) for v in bootstrap_interval(s, groups, seed=seed)] for method, s in successes.items()
+    }
+    block["interval_over"] = "images" if groups is None else "objects"
     return block
 
 
 def score_methods(
-    predictions: dict[str, Sequence[Grasp | None]], truths: Sequence[Sequence[Grasp]], seed: int = 0
+    predictions: dict[str, Sequence[Grasp | None]],
+    truths: Sequence[Sequence[Grasp]],
+    seed: int = 0,
+    groups: Sequence | None = None,
 ) -> dict:
-    """Each method's top-1 accuracy under the standard metric, with its interval, and under the
-    stricter readings; ``images``: how many were scored."""
-    block = summarise({method: image_successes(p, truths) for method, p in predictions.items()}, seed)
+    """Each method's top-1 accuracy under the standard metric, with its interval (over ``groups``
+    where given, see :func:`summarise`), and under the stricter readings; ``images``: how many were
+    scored."""
+    block = summarise({method: image_successes(p, truths) for method, p in predictions.items()}, seed, groups)
     block["strict"] = {
         name: {
             method: round(float(np.mean(image_successes(p, truths, **limits))), 4) for method, p in predictions.items()
@@ -67,6 +76,31 @@ def score_methods(
     }
     block["images"] = len(truths)
     return block
+
+
+class MemoisedDetector(torch.nn.Module):
+    """A detector in eval mode that answers an image it has seen before from memory: in the
+    multi-object test the whole-image detector, which whitens nothing, sees each scene once for
+    every target and once more when told the target (117 passes for 30 scenes on the default run)."""
+
+    def __init__(self, detector: torch.nn.Module) -> None:
+        super().__init__()
+        self.detector = detector.eval()
+        self.answers: dict[bytes, dict[str, torch.Tensor]] = {}
+
+    @torch.no_grad()
+    def forward(self, images: Sequence[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
+        keys = [_content_key(image) for image in images]
+        unseen = {key: image for key, image in zip(keys, images, strict=True) if key not in self.answers}
+        if unseen:
+            self.answers.update(zip(unseen, self.detector(list(unseen.values())), strict=True))
+        return [self.answers[key] for key in keys]
+
+
+def _content_key(image: torch.Tensor) -> bytes:
+    digest = hashlib.blake2b(image.contiguous().numpy().tobytes(), digest_size=16)
+    digest.update(repr((tuple(image.shape), str(image.dtype))).encode())
+    return digest.digest()
 
 
 @torch.no_grad()
@@ -239,13 +273,16 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         f"# Evaluation on `{dataset}` ({input_kind.upper()} input)",
         "",
         "Top-1 rectangle metric (angle within 30 degrees, Jaccard above 0.25), accuracy in %, with the seeded",
-        "bootstrap 95% interval over test images in brackets. The paper's figures are for the real Cornell and",
-        "Jacquard datasets on a GPU; ours are for the data and profile named above. The heuristic puts a fixed",
-        "rectangle at the mask's centroid, closing across its minor principal axis: a figure it matches says little.",
+        "bootstrap 95% interval in brackets: over test images, and over objects where the test is of unseen",
+        "objects (object-wise, real frames: the views of one object succeed or fail together). The paper's",
+        "figures are for the real Cornell and Jacquard datasets on a GPU; ours are for the data and profile named",
+        "above. The heuristic puts a fixed rectangle at the mask's centroid, closing across its minor principal",
+        "axis: a figure it matches says little.",
         "",
         "## Table I: image-wise and object-wise accuracy",
         "",
-        f"Test images: {iw.get('images', 0)} image-wise, {ow.get('images', 0)} object-wise.",
+        f"Test images: {iw.get('images', 0)} image-wise, {ow.get('images', 0)} object-wise"
+        + (f" ({ow['objects']} objects)." if "objects" in ow else "."),
         "",
         "| method | image-wise | object-wise | FPS |",
         "|---|---|---|---|",

@@ -108,13 +108,29 @@ def top1_accuracy(
 
 
 def bootstrap_interval(
-    successes: Sequence[bool] | np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0
+    successes: Sequence[bool] | np.ndarray,
+    groups: Sequence | None = None,
+    level: float = 0.95,
+    resamples: int = 2000,
+    seed: int = 0,
 ) -> tuple[float, float]:
-    """A seeded percentile-bootstrap interval of an accuracy, resampling images (or targets)."""
+    """A seeded percentile-bootstrap interval of an accuracy, resampling images (or targets).
+
+    ``groups`` (a label per image, its object): resample whole groups instead. A test of unseen
+    objects asks how the model does on *other* objects, and the views of one object succeed or fail
+    together, so resampling images would count five views of one object as five pieces of evidence."""
     values = np.asarray(successes, dtype=np.float64)
     if len(values) == 0:
         return 0.0, 0.0
     rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
+    if groups is None:
+        means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
+    else:
+        if len(groups) != len(values):
+            raise ValueError(f"{len(groups)} group labels for {len(values)} successes")
+        _, group_of = np.unique(np.asarray(groups, dtype=str), return_inverse=True)
+        hits, counts = np.bincount(group_of, values), np.bincount(group_of)
+        drawn = rng.integers(0, len(counts), (resamples, len(counts)))
+        means = hits[drawn].sum(axis=1) / counts[drawn].sum(axis=1)
     low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
     return float(low), float(high)
