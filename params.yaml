@@ -149,6 +149,12 @@ train_grasp:
     positive_fraction: 0.5        # of them at most this share grasps, the rest background
     nms_thresh: 0.3
     detections_per_img: 10
+    # The credibility rule (maskgd.models.detector.CredibleGraspHeads). proposal: a proposal's chance of
+    # being a grasp at all, at its likeliest angle; angle_class (the paper's): each angle class alone
+    # must beat the background, which at the centre of a disc, graspable at every angle, none does
+    # (on training and validation views of the committed run's detector: 88.5 -> 96.5% and
+    # 85.4 -> 89.6%, discs 11/20 -> 20/20; docs/benchmarks.md).
+    scoring: proposal
   whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)
   # Fine-tuning, per detector: as train_segmenter.init_from (models:/maskgd-grasp@champion,
   # models:/maskgd-grasp-whole-image/2, a checkpoint); the backbone frozen for the first N epochs.

@@ -26,6 +26,7 @@ train_grasp.model.rpn_post_nms_top_n_test: 300
 train_grasp.model.sampled_rois: 128
 train_grasp.model.roi_sampling_ratio: 2
 train_grasp.model.positive_fraction: 0.25
+train_grasp.model.scoring: angle_class  # some angle class beats the background class
 train_grasp.optimizer: sgd
 train_grasp.lr: 0.0001
 train_grasp.max_epochs: 5

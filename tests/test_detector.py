@@ -70,6 +70,24 @@ def test_only_credible_detections_survive():
     torch.testing.assert_close(boxes[0][0], wide[0][0])
 
 
+def test_a_proposal_sure_of_a_grasp_at_several_angles_is_credible_when_scored_per_proposal():
+    proposals = [torch.tensor([[10.0, 10, 30, 20], [30, 30, 50, 40]])]
+    probabilities = torch.full((2, 20), 1e-4)
+    probabilities[0, 0], probabilities[0, 2:6] = 0.2, 0.2  # the centre of a disc: four angles share 0.8
+    probabilities[1, 0], probabilities[1, 9] = 0.45, 0.55  # a chord beside it: one angle, less sure
+    logits, regression = probabilities.log(), torch.zeros(2, 80)
+    by_class = build_detector(DetectorConfig(depth=18, image_size=64)).roi_heads
+    boxes, scores, labels = by_class.postprocess_detections(logits, regression, proposals, [(64, 64)])
+    assert labels[0].tolist() == [9]  # under the paper's rule no angle of the centre beats its background
+    per_proposal = build_detector(DetectorConfig(depth=18, image_size=64, scoring="proposal")).roi_heads
+    boxes, scores, labels = per_proposal.postprocess_detections(logits, regression, proposals, [(64, 64)])
+    # One detection per proposal, at its likeliest angle (the first of the tie), the centre's first.
+    assert labels[0].tolist() == [2, 9] and scores[0].tolist() == pytest.approx([0.8, 0.55], abs=1e-3)
+    torch.testing.assert_close(boxes[0], proposals[0])
+    with pytest.raises(ValueError, match="scoring must be one of"):
+        DetectorConfig(scoring="best")
+
+
 def test_whitening_modes(prepared_root):
     plain = GraspViews(prepared_root / "val", None, "none", 19)
     white = GraspViews(prepared_root / "val", None, "labels", 19)

@@ -9,9 +9,10 @@ After Chu et al., as Mask-GD uses it:
 
 A grasp is an angle class plus the axis-aligned box of its un-rotated rectangle
 (:func:`maskgd.grasp.to_detection_targets`), which is what lets a standard detector find rotated
-rectangles. A detection is credible only where its angle class beats the background class of the
-same proposal (the paper's rule), which :class:`CredibleGraspHeads` applies in place of torchvision's
-fixed score threshold; boxes are not clipped to the image, since an un-rotated box may rightly
+rectangles. :class:`CredibleGraspHeads` replaces torchvision's fixed score threshold with a
+credibility rule (``DetectorConfig.scoring``): the paper's, an angle class credible where it beats
+the background class of the same proposal, or a proposal credible where its chance of being a grasp
+at all beats the background. Boxes are not clipped to the image, since an un-rotated box may rightly
 reach past it.
 """
 
@@ -35,6 +36,9 @@ from torchvision.ops.misc import FrozenBatchNorm2d
 from maskgd.grasp import DEFAULT_ANGLE_BINS, Grasp, from_detections
 from maskgd.models.weights import apply_weights, load_weights, names_weights
 
+# How a proposal's class probabilities become detections (see CredibleGraspHeads).
+SCORINGS = ("angle_class", "proposal")
+
 RESNETS = {
     18: (resnet.resnet18, ResNet18_Weights.IMAGENET1K_V1),
     34: (resnet.resnet34, ResNet34_Weights.IMAGENET1K_V1),
@@ -52,7 +56,8 @@ class DetectorConfig:
     proposal network's NMS ranks (its CPU cost grows with their square); ``roi_sampling_ratio``:
     RoIAlign's samples per bin and axis. Both are torchvision's by default; on a CPU the NMS and
     RoIAlign's backward are single-threaded, and smaller values make a step cheaper
-    (``benchmarks/bench_detector_step.py``)."""
+    (``benchmarks/bench_detector_step.py``). ``scoring``: the credibility rule, one of
+    :data:`SCORINGS` (:class:`CredibleGraspHeads`); the default is the paper's."""
 
     depth: int = 101
     pretrained: str = "none"
@@ -70,16 +75,32 @@ class DetectorConfig:
     positive_fraction: float = 0.25
     nms_thresh: float = 0.3
     detections_per_img: int = 20
+    scoring: str = "angle_class"
 
     def __post_init__(self) -> None:
         if self.depth not in RESNETS:
             raise ValueError(f"depth must be one of {sorted(RESNETS)}, got {self.depth}")
+        if self.scoring not in SCORINGS:
+            raise ValueError(f"scoring must be one of {SCORINGS}, got {self.scoring!r}")
         if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
             raise ValueError("the grasp proposal network uses 3 anchor scales x 3 aspect ratios")
 
 
 class CredibleGraspHeads(RoIHeads):
-    """torchvision's RoI heads, with the paper's credibility rule in post-processing."""
+    """torchvision's RoI heads, with a credibility rule in post-processing (``scoring``):
+
+    * ``angle_class`` (the paper's): every angle class of a proposal is a detection, scored by its
+      probability and credible where that beats the proposal's background;
+    * ``proposal``: every proposal is one detection, at its likeliest angle class, scored by its
+      probability of being a grasp at all (one minus the background's) and credible where that beats
+      the background. An object graspable at many angles (a disc, through its centre) spreads the
+      probability over their classes, so that under the paper's rule no class at its centre beats the
+      background and the top-1 is a chord beside it; counted per proposal, the centre wins.
+    """
+
+    def __init__(self, *args, scoring: str = "angle_class", **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.scoring = scoring
 
     def postprocess_detections(self, class_logits, box_regression, proposals, image_shapes):
         num_classes = class_logits.shape[-1]
@@ -88,9 +109,16 @@ class CredibleGraspHeads(RoIHeads):
         all_scores = F.softmax(class_logits, -1).split(per_image)
         results_boxes, results_scores, results_labels = [], [], []
         for boxes, scores in zip(all_boxes, all_scores, strict=True):
-            labels = torch.arange(num_classes, device=scores.device).expand_as(scores)
-            credible = scores[:, 1:] > scores[:, :1]  # the angle class beats this proposal's background
-            boxes, scores, labels = boxes[:, 1:][credible], scores[:, 1:][credible], labels[:, 1:][credible]
+            background = scores[:, 0]
+            if self.scoring == "angle_class":
+                labels = torch.arange(num_classes, device=scores.device).expand_as(scores)
+                credible = scores[:, 1:] > scores[:, :1]
+                boxes, scores, labels = boxes[:, 1:][credible], scores[:, 1:][credible], labels[:, 1:][credible]
+            else:
+                labels = scores[:, 1:].argmax(dim=1) + 1
+                boxes = boxes[torch.arange(len(boxes), device=boxes.device), labels]
+                credible = 1 - background > background
+                boxes, scores, labels = boxes[credible], (1 - background)[credible], labels[credible]
             keep = remove_small_boxes(boxes, min_size=1e-2)
             boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
             keep = batched_nms(boxes, scores, labels, self.nms_thresh)[: self.detections_per_img]
@@ -163,7 +191,7 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
         box_head=box_head,
         box_predictor=predictor,
     )
-    model.roi_heads = CredibleGraspHeads(roi_pool, box_head, predictor, **box_settings)
+    model.roi_heads = CredibleGraspHeads(roi_pool, box_head, predictor, scoring=config.scoring, **box_settings)
     # Channels-last convolutions: 8-14% faster training steps on this project's CPUs (oneDNN), and
     # what tensor cores want on a GPU.
     return model.to(memory_format=torch.channels_last)
