@@ -8,11 +8,7 @@ segmented views and its checkpoints; trains nothing.
 
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
-
-import yaml
 
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
@@ -20,23 +16,16 @@ from maskgd.data.synthetic import read_image_families
 from maskgd.evaluation import summarise, top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import image_successes
-from maskgd.training.grasping import GraspLitModule
-from maskgd.training.run import load_trained
 
-from common import context
+from common import context, trained_project
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--project", type=Path, required=True)
-    args = parser.parse_args()
-    project = args.project
-    params = yaml.safe_load((project / "params.yaml").read_text())
+    project, params, detectors = trained_project(__doc__)
+    maskgd, whole = detectors["maskgd"], detectors["whole_image"]
     held_out = params["split"]["background_shift"]
     prepared, segmented = project / "data/prepared/synthetic", project / "data/segmented/synthetic"
     families = read_image_families(project / "data/raw/synthetic")
-    maskgd = load_trained(GraspLitModule, project / "models/grasp").model
-    whole = load_trained(GraspLitModule, project / "models/grasp_whole_image").model
     bins = params["train_grasp"]["model"]["angle_bins"]
     successes: dict[str, dict[str, list[bool]]] = {}
     for part in ("test_image_wise", "test_object_wise", "background_shift"):

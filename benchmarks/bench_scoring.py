@@ -9,12 +9,9 @@ masks, the whole-image detector the views as they are. Trains nothing.
 
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
@@ -24,28 +21,18 @@ from maskgd.evaluation import top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import image_successes
 from maskgd.models.detector import SCORINGS
-from maskgd.training.grasping import GraspLitModule
-from maskgd.training.run import load_trained
 
-from common import context
+from common import context, trained_project
 
 PARTS = ("train", "val", "test_image_wise", "test_object_wise")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--project", type=Path, required=True)
-    args = parser.parse_args()
-    project = args.project
-    params = yaml.safe_load((project / "params.yaml").read_text())
+    project, params, detectors = trained_project(__doc__)
     bins = params["train_grasp"]["model"]["angle_bins"]
     generated = json.loads((project / "data/raw/synthetic/synthetic.json").read_text())["config"]
     config = SyntheticConfig(**generated)
     prepared = project / "data/prepared/synthetic"
-    detectors = {
-        "maskgd": load_trained(GraspLitModule, project / "models/grasp").model,
-        "whole_image": load_trained(GraspLitModule, project / "models/grasp_whole_image").model,
-    }
     results: dict = {}
     for part in PARTS:
         records = read_index(prepared / part)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import re
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 
 import torch
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -97,3 +99,20 @@ def timed_dvc(clone: Path, *args: str) -> tuple[dict[str, float], float, str]:
     if current:
         stages[current] = round(time.perf_counter() - began, 1)
     return stages, round(total, 1), "".join(log)
+
+
+def trained_project(description: str) -> tuple[Path, dict, dict[str, torch.nn.Module]]:
+    """For a benchmark that reads the models of a project whose default pipeline has run (``--project``):
+    the folder, its params and its two trained detectors (``maskgd`` and ``whole_image``)."""
+    from maskgd.training.grasping import GraspLitModule
+    from maskgd.training.run import load_trained
+
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--project", type=Path, required=True)
+    project = parser.parse_args().project
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    detectors = {
+        name: load_trained(GraspLitModule, project / "models" / folder).model
+        for name, folder in (("maskgd", "grasp"), ("whole_image", "grasp_whole_image"))
+    }
+    return project, params, detectors
