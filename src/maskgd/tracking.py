@@ -10,12 +10,15 @@ from __future__ import annotations
 import os
 import subprocess
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mlflow
 import yaml
-from lightning.pytorch.loggers import MLFlowLogger
 from mlflow import MlflowClient
 from mlflow.entities.model_registry import ModelVersion
+
+if TYPE_CHECKING:
+    from lightning.pytorch.loggers import MLFlowLogger
 
 SEGMENTER = "maskgd-segmenter"
 GRASP = "maskgd-grasp"
@@ -92,6 +95,10 @@ def make_logger(
 ) -> MLFlowLogger:
     """Lightning's MLflow logger on the project's store (never its file-store default), continuing
     ``run_id`` when given."""
+    # Imported here: the stages that only read or write the store (resolve_parents, the registry's
+    # commands) would otherwise import Lightning, seconds each time.
+    from lightning.pytorch.loggers import MLFlowLogger
+
     experiment_id(root, experiment)
     return MLFlowLogger(
         experiment_name=experiment,
