@@ -27,7 +27,7 @@ HEADLINE = [
     (block, method)
     for block in ("image_wise", "object_wise", "background_shift")
     for method in ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic", "heuristic_gt_mask")
-] + [("multi_object", "maskgd"), ("multi_object", "whole_image_on_target")]
+] + [("multi_object", "maskgd"), ("multi_object", "whole_image_on_target"), ("real_frames", "maskgd")]
 
 
 def run_seed(clone: Path, seed: int) -> dict:
@@ -43,6 +43,7 @@ def run_seed(clone: Path, seed: int) -> dict:
     figures = {f"{block}.{method}": metrics.get(block, {}).get(method) for block, method in HEADLINE}
     figures["segmentation_iou"] = metrics.get("segmentation_iou")
     figures["segmentation_iou_background_shift"] = metrics.get("segmentation_iou_background_shift")
+    figures["segmentation_iou_real_frames"] = metrics.get("real_frames", {}).get("segmentation_iou")
     return {"seed": seed, "seconds": round(time.perf_counter() - start, 1), "figures": figures}
 
 
