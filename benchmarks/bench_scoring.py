@@ -30,9 +30,9 @@ PARTS = ("train", "val", "test_image_wise", "test_object_wise")
 def main() -> None:
     project, params, detectors = trained_project(__doc__)
     bins = params["train_grasp"]["model"]["angle_bins"]
-    generated = json.loads((project / "data/raw/synthetic/synthetic.json").read_text())["config"]
-    config = SyntheticConfig(**generated)
-    prepared = project / "data/prepared/synthetic"
+    name = params["dataset"]
+    config = SyntheticConfig(**params["datasets"][name]["synthetic"])
+    prepared = project / "data/prepared" / name
     results: dict = {}
     for part in PARTS:
         records = read_index(prepared / part)

@@ -112,7 +112,7 @@ class CredibleGraspHeads(RoIHeads):
             background = scores[:, 0]
             if self.scoring == "angle_class":
                 labels = torch.arange(num_classes, device=scores.device).expand_as(scores)
-                credible = scores[:, 1:] > scores[:, :1]
+                credible = scores[:, 1:] > background[:, None]
                 boxes, scores, labels = boxes[:, 1:][credible], scores[:, 1:][credible], labels[:, 1:][credible]
             else:
                 labels = scores[:, 1:].argmax(dim=1) + 1
