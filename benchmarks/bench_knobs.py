@@ -1,0 +1,193 @@
+"""One training stage again with some settings changed, on the data of a project whose default pipeline
+has run: what a knob does, without re-running the pipeline.
+
+``segmenter``: the segmenter trained as the train_segmenter stage trains it (same DataModule, same
+LightningModule) with ``-S`` overrides of ``train_segmenter``; prints its mask IoU on the validation
+views, on the test views per table family, on the held-out family's views and on the real frames of
+``evaluate.real_frames``. ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it
+(on views whitened with their labelled masks, Lightning's validation on the segmenter's), with ``-S``
+overrides of ``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy
+on the validation and test views whitened with their true masks, per shape too. ``--augment
+key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
+changed (the project's other data is linked, not copied). Both score the weights of the last epoch
+(the stages keep the best validation epoch: the same one when validation rises to the end) in
+float32, and log nothing to MLflow.
+
+    python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1
+    python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import yaml
+
+from maskgd.augment import AppearanceConfig, make_view
+from maskgd.data import read_dataset
+from maskgd.data.images import read_mask, read_rgb
+from maskgd.data.prepared import read_index, read_view, read_view_config
+from maskgd.data.synthetic import SyntheticConfig, read_image_families
+from maskgd.data.synthetic.objects import make_object
+from maskgd.evaluation import top1_predictions
+from maskgd.masks import mask_iou, whiten
+from maskgd.metrics import image_successes
+from maskgd.segment import predict_masks
+from maskgd.training.grasping import GraspDataModule, GraspLitModule
+from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
+
+from common import REPO, clone_env, context
+
+TEST_PARTS = ("test_image_wise", "test_object_wise")
+
+
+def parse_settings(pairs: list[str]) -> dict:
+    """``key=value`` pairs, values read as YAML (``6``, ``true``, ``[0.9, 1.1]``); dotted keys nest."""
+    settings: dict = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        *path, leaf = key.split(".")
+        node = settings
+        for part in path:
+            node = node.setdefault(part, {})
+        node[leaf] = yaml.safe_load(value)
+    return settings
+
+
+def merged(base: dict, changes: dict) -> dict:
+    out = dict(base)
+    for key, value in changes.items():
+        out[key] = merged(base.get(key, {}), value) if isinstance(value, dict) else value
+    return out
+
+
+def remade_views(project: Path, params: dict, augmentation: dict, scratch: Path) -> Path:
+    """A scratch project whose training views the augment stage re-made with ``augmentation``."""
+    changed = merged(params, {"augment": {"augmentation": augmentation}})
+    (scratch / "params.yaml").write_text(yaml.safe_dump(changed, sort_keys=False))
+    (scratch / "data").mkdir()
+    for folder in ("raw", "masks", "splits", "segmented"):
+        (scratch / "data" / folder).symlink_to((project / "data" / folder).resolve())
+    script = REPO / "pipelines" / "augment.py"
+    subprocess.run([sys.executable, str(script)], cwd=scratch, env=clone_env(REPO), check=True, capture_output=True)
+    return scratch
+
+
+def trainer(max_epochs: int, precision: str) -> L.Trainer:
+    return L.Trainer(
+        accelerator="cpu", devices=1, precision=precision, max_epochs=max_epochs, logger=False,
+        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
+    )  # fmt: skip
+
+
+def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) -> dict:
+    L.seed_everything(stage["seed"], workers=True)
+    inputs = stage["model"].get("inputs", "rgb")
+    module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
+    data = SegmentationDataModule(
+        prepared, stage["batch_size"], 0, AppearanceConfig(**stage["appearance"]), stage["seed"], inputs
+    )
+    began = time.perf_counter()
+    trainer(stage["max_epochs"], params["trainer"]["precision"]).fit(module, data)
+    seconds = time.perf_counter() - began
+    network = module.model.float().eval()
+    families = read_image_families(project / "data/raw" / params["dataset"])
+    figures: dict = {"fit_seconds": round(seconds, 1)}
+    by_family: dict[str, list[float]] = {}
+    for part in ("val", *TEST_PARTS, "background_shift"):
+        records = read_index(prepared / part)
+        views = [read_view(prepared / part, record) for record in records]
+        masks = predict_masks(network, [v.image for v in views], [v.depth for v in views])
+        ious = [mask_iou(mask, view.mask) for mask, view in zip(masks, views, strict=True)]
+        figures[part] = round(float(np.mean(ious)), 4)
+        if part in TEST_PARTS:
+            for record, iou in zip(records, ious, strict=True):
+                by_family.setdefault(families[record.sample_id], []).append(iou)
+    figures["test_by_family"] = {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())}
+    frames = params["evaluate"]["real_frames"]
+    if frames and frames.get("path"):
+        dataset = read_dataset((project / frames["path"]).resolve(), frames["format"])
+        framing = replace(read_view_config(prepared), crop=frames["crop"])
+        views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in dataset if s.mask is not None]
+        masks = predict_masks(network, [v.image for v in views], [v.depth for v in views])
+        ious = [mask_iou(mask, view.mask) for mask, view in zip(masks, views, strict=True)]
+        figures["real_frames"] = round(float(np.mean(ious)), 4)
+    return figures
+
+
+def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path) -> dict:
+    L.seed_everything(stage["seed"], workers=True)
+    bins = stage["model"]["angle_bins"]
+    data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
+    module = GraspLitModule(
+        model=stage["model"],
+        view=asdict(read_view_config(prepared)),
+        lr=stage["lr"],
+        weight_decay=stage["weight_decay"],
+        optimizer=stage["optimizer"],
+        warmup_steps=stage["warmup_steps"],
+        loss_weights=stage["loss_weights"],
+    )
+    began = time.perf_counter()
+    trainer(stage["max_epochs"], params["trainer"]["precision"]).fit(module, data)
+    seconds = time.perf_counter() - began
+    detector = module.model.float().eval()
+    config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
+    figures: dict = {"fit_seconds": round(seconds, 1)}
+    for part in ("val", *TEST_PARTS):
+        records = read_index(prepared / part)
+        images = [
+            whiten(
+                read_rgb(prepared / part / "images" / f"{r.key}.png"),
+                read_mask(prepared / part / "masks" / f"{r.key}.png"),
+            )
+            for r in records
+        ]
+        successes = image_successes(top1_predictions(detector, images, bins), [r.grasp_list for r in records])
+        by_shape: dict[str, list[bool]] = {}
+        for record, success in zip(records, successes, strict=True):
+            by_shape.setdefault(make_object(config, int(record.object_id)).shape, []).append(bool(success))
+        figures[part] = {
+            "accuracy": round(float(np.mean(successes)), 4),
+            "views": len(records),
+            "by_shape": {shape: f"{sum(s)}/{len(s)}" for shape, s in sorted(by_shape.items())},
+        }
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--project", type=Path, required=True, help="a project where the default dvc repro has run")
+    parser.add_argument("stage", choices=("segmenter", "grasp"))
+    parser.add_argument("-S", dest="settings", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--augment", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args()
+    project = args.project.resolve()
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    name = params["dataset"]
+    key = "train_segmenter" if args.stage == "segmenter" else "train_grasp"
+    changes = parse_settings(args.settings)
+    stage = merged(params[key], changes)
+    with tempfile.TemporaryDirectory() as scratch:
+        source = remade_views(project, params, parse_settings(args.augment), Path(scratch)) if args.augment else project
+        prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
+        if args.stage == "segmenter":
+            figures = segmenter_figures(project, params, stage, prepared)
+        else:
+            figures = grasp_figures(params, stage, prepared, segmented)
+    header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
+    changed = {key: changes, "augment.augmentation": parse_settings(args.augment)}
+    print(json.dumps(header | {"changed": changed, "figures": figures}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
