@@ -117,7 +117,9 @@ train_segmenter:
   # scratch. The resolve_parents stage fixes an alias to its version (profiles/finetune.yaml).
   init_from: none
   freeze_epochs: 0        # the encoder stays frozen for the first N epochs (fine-tuning)
-  max_epochs: 4
+  # 8, not 4: validation IoU still rose at epoch 4 (0.913; 8 epochs 0.931, the real frames 0.75 -> 0.78;
+  # benchmarks/bench_knobs.py, docs/benchmarks.md), for about 80 s more of the default run.
+  max_epochs: 8
   batch_size: 8           # 8, not 16: twice the steps in the same epochs, what the segmenter needs most
   lr: 0.003
   weight_decay: 0.0001
