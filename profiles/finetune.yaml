@@ -10,7 +10,7 @@ train_segmenter.init_from: models:/maskgd-segmenter@champion
 train_segmenter.model.input_size: null  # the whole 160 px view: IoU 0.94 against 0.87 at 96 px (docs/benchmarks.md)
 train_segmenter.freeze_epochs: 1        # the decoder adapts before the encoder moves
 train_segmenter.lr: 0.001
-train_segmenter.max_epochs: 4
+train_segmenter.max_epochs: 3         # 3, not 4: IoU 0.93-0.95 after 4 in every run; its fit a quarter shorter
 train_grasp.init_from.maskgd: models:/maskgd-grasp@champion
 train_grasp.init_from.whole_image: models:/maskgd-grasp-whole-image@champion
 train_grasp.freeze_epochs: 1
