@@ -128,15 +128,7 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path) ->
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
     data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
-    module = GraspLitModule(
-        model=stage["model"],
-        view=asdict(read_view_config(prepared)),
-        lr=stage["lr"],
-        weight_decay=stage["weight_decay"],
-        optimizer=stage["optimizer"],
-        warmup_steps=stage["warmup_steps"],
-        loss_weights=stage["loss_weights"],
-    )
+    module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     began = time.perf_counter()
     trainer(stage["max_epochs"], params["trainer"]["precision"]).fit(module, data)
     seconds = time.perf_counter() - began

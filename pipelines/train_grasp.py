@@ -51,15 +51,7 @@ def main() -> None:
     datamodule = GraspDataModule(
         prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"], stage["num_workers"]
     )
-    module = GraspLitModule(
-        model=stage["model"],
-        view=asdict(read_view_config(prepared)),
-        lr=stage["lr"],
-        weight_decay=stage["weight_decay"],
-        optimizer=stage["optimizer"],
-        warmup_steps=stage["warmup_steps"],
-        loss_weights=stage["loss_weights"],
-    )
+    module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     parent = start_from_parent(checkpoints.name, module.model)
     lineage = parent.tags() if parent else {}
     tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"} | lineage

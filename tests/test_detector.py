@@ -161,3 +161,24 @@ def test_same_seed_same_training(prepared_root, tmp_path):
     assert first_accuracy == second_accuracy
     for name, tensor in first.items():
         torch.testing.assert_close(tensor, second[name], rtol=1e-5, atol=1e-6, msg=name)
+
+
+def test_module_from_the_stage_settings_takes_its_own_keys():
+    settings = {
+        "model": TINY,
+        "lr": 0.002,
+        "weight_decay": 0.01,
+        "optimizer": "sgd",
+        "warmup_steps": 7,
+        "loss_weights": {"loss_box_reg": 2.0},
+        "max_epochs": 3,  # the trainer's, not the module's
+        "seed": 0,
+    }
+    module = GraspLitModule.from_settings(settings, view={"size": 160})
+    explicit = GraspLitModule(
+        model=TINY, view={"size": 160}, lr=0.002, weight_decay=0.01, optimizer="sgd", warmup_steps=7,
+        loss_weights={"loss_box_reg": 2.0},
+    )  # fmt: skip
+    assert dict(module.hparams) == dict(explicit.hparams)
+    assert module.hparams.lr == 0.002 and module.hparams.optimizer == "sgd" and module.hparams.view == {"size": 160}
+    assert module.loss_weights["loss_box_reg"] == 2.0 and "max_epochs" not in module.hparams
