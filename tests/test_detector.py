@@ -182,3 +182,8 @@ def test_module_from_the_stage_settings_takes_its_own_keys():
     assert dict(module.hparams) == dict(explicit.hparams)
     assert module.hparams.lr == 0.002 and module.hparams.optimizer == "sgd" and module.hparams.view == {"size": 160}
     assert module.loss_weights["loss_box_reg"] == 2.0 and "max_epochs" not in module.hparams
+
+
+def test_module_from_settings_refuses_settings_without_its_keys():
+    with pytest.raises(KeyError, match="lr"):
+        GraspLitModule.from_settings({"model": TINY, "weight_decay": 0.0})

@@ -133,11 +133,12 @@ class GraspLitModule(L.LightningModule):
 
     @classmethod
     def from_settings(cls, settings: dict, view: dict | None = None) -> GraspLitModule:
-        """A module from one mapping of training settings (``model``, ``lr``, ``weight_decay``,
-        ``optimizer``, ``warmup_steps``, ``loss_weights``; other keys, such as the trainer's, are not
-        its own): how the train_grasp stage and the benchmarks build it from their parameters."""
+        """A module from one mapping of training settings, which must hold ``model``, ``lr``,
+        ``weight_decay``, ``optimizer``, ``warmup_steps`` and ``loss_weights`` (other keys, such as the
+        trainer's, are not its own): how the train_grasp stage and the benchmarks build it from their
+        parameters."""
         own = ("model", "lr", "weight_decay", "optimizer", "warmup_steps", "loss_weights")
-        return cls(view=view, **{key: settings[key] for key in own if key in settings})
+        return cls(view=view, **{key: settings[key] for key in own})
 
     def forward(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
         return self.model(images)
