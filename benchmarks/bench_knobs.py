@@ -45,7 +45,7 @@ from maskgd.segment import predict_masks
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
-from common import REPO, clone_env, context
+from common import REPO, clone_env, context, right_by_shape
 
 TEST_PARTS = ("test_image_wise", "test_object_wise")
 
@@ -59,7 +59,13 @@ def parse_settings(pairs: list[str]) -> dict:
         node = settings
         for part in path:
             node = node.setdefault(part, {})
-        node[leaf] = yaml.safe_load(value)
+        parsed = yaml.safe_load(value)
+        if isinstance(parsed, str):  # YAML 1.1 reads 5e-4 (no dot) as a string
+            try:
+                parsed = float(parsed)
+            except ValueError:
+                pass
+        node[leaf] = parsed
     return settings
 
 
@@ -145,13 +151,11 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path) ->
             for r in records
         ]
         successes = image_successes(top1_predictions(detector, images, bins), [r.grasp_list for r in records])
-        by_shape: dict[str, list[bool]] = {}
-        for record, success in zip(records, successes, strict=True):
-            by_shape.setdefault(make_object(config, int(record.object_id)).shape, []).append(bool(success))
+        shapes = [make_object(config, int(r.object_id)).shape for r in records]
         figures[part] = {
             "accuracy": round(float(np.mean(successes)), 4),
             "views": len(records),
-            "by_shape": {shape: f"{sum(s)}/{len(s)}" for shape, s in sorted(by_shape.items())},
+            "by_shape": right_by_shape(shapes, successes),
         }
     return figures
 
@@ -167,17 +171,17 @@ def main() -> None:
     params = yaml.safe_load((project / "params.yaml").read_text())
     name = params["dataset"]
     key = "train_segmenter" if args.stage == "segmenter" else "train_grasp"
-    changes = parse_settings(args.settings)
+    changes, augmentation = parse_settings(args.settings), parse_settings(args.augment)
     stage = merged(params[key], changes)
     with tempfile.TemporaryDirectory() as scratch:
-        source = remade_views(project, params, parse_settings(args.augment), Path(scratch)) if args.augment else project
+        source = remade_views(project, params, augmentation, Path(scratch)) if augmentation else project
         prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
         if args.stage == "segmenter":
             figures = segmenter_figures(project, params, stage, prepared)
         else:
             figures = grasp_figures(params, stage, prepared, segmented)
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
-    changed = {key: changes, "augment.augmentation": parse_settings(args.augment)}
+    changed = {key: changes, "augment.augmentation": augmentation}
     print(json.dumps(header | {"changed": changed, "figures": figures}, indent=1))
 
 

@@ -22,7 +22,7 @@ from maskgd.masks import whiten
 from maskgd.metrics import image_successes
 from maskgd.models.detector import SCORINGS
 
-from common import context, trained_project
+from common import context, right_by_shape, trained_project
 
 PARTS = ("train", "val", "test_image_wise", "test_object_wise")
 
@@ -51,13 +51,10 @@ def main() -> None:
             for scoring in SCORINGS:
                 detector.roi_heads.scoring = scoring
                 successes = image_successes(top1_predictions(detector, inputs[name], bins), truths)
-                by_shape = {}
-                for shape, success in zip(shapes, successes, strict=True):
-                    by_shape.setdefault(shape, []).append(bool(success))
                 results.setdefault(part, {}).setdefault(name, {})[scoring] = {
                     "accuracy": round(float(np.mean(successes)), 4),
                     "images": len(records),
-                    "by_shape": {shape: f"{sum(s)}/{len(s)}" for shape, s in sorted(by_shape.items())},
+                    "by_shape": right_by_shape(shapes, successes),
                 }
     header = {"benchmark": "credibility rule of the detectors", **context(), "project": str(project)}
     print(json.dumps(header | {"results": results}, indent=1))

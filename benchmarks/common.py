@@ -101,6 +101,14 @@ def timed_dvc(clone: Path, *args: str) -> tuple[dict[str, float], float, str]:
     return stages, round(total, 1), "".join(log)
 
 
+def right_by_shape(shapes: list[str], successes) -> dict[str, str]:
+    """Per synthetic shape, the views a method got right: ``{"mug": "15/20", ...}``."""
+    by_shape: dict[str, list[bool]] = {}
+    for shape, success in zip(shapes, successes, strict=True):
+        by_shape.setdefault(shape, []).append(bool(success))
+    return {shape: f"{sum(s)}/{len(s)}" for shape, s in sorted(by_shape.items())}
+
+
 def trained_project(description: str) -> tuple[Path, dict, dict[str, torch.nn.Module]]:
     """For a benchmark that reads the models of a project whose default pipeline has run (``--project``):
     the folder, its params and its two trained detectors (``maskgd`` and ``whole_image``)."""
