@@ -181,6 +181,7 @@ stages:
       - src/maskgd/evaluation.py
       - src/maskgd/baselines.py
       - src/maskgd/metrics.py
+      - src/maskgd/models/turns.py
       - src/maskgd/registry.py
       - src/maskgd/pipeline.py
       - src/maskgd/serving.py

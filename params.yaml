@@ -177,6 +177,11 @@ train_grasp:
 
 evaluate:
   overlays: 4          # best and worst test images drawn, per test
+  # Both detectors, and the registered pipeline, look at each view in this many quarter turns and
+  # keep the grasp the turns agree on (maskgd.models.turns): 4 looks, 4 times the detector's time,
+  # gained 1.5 points with predicted masks and none with true ones on a world of other objects
+  # (benchmarks/bench_turns.py, docs/benchmarks.md). 1: one look.
+  turns: 1
   latency_images: 30   # images timed at batch 1, after a warm-up
   seed: 0              # of the bootstrap intervals (over test images)
   heuristic:           # the principal-axis baseline's fixed rectangle, in view pixels

@@ -36,6 +36,7 @@ from maskgd.evaluation import (
     top1_predictions,
 )
 from maskgd.masks import mask_iou, mean_mask_iou, whiten
+from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.overlays import draw_grasps, mask_overlay
 from maskgd.pipeline import Pipeline, WholeView
 from maskgd.registry import record_and_promote
@@ -102,10 +103,13 @@ def main() -> None:
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
     bins = params["train_grasp"]["model"]["angle_bins"]
     # The deployable pipeline (registered as `maskgd` below): its segmenter and detector are Mask-GD's rows.
-    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"))
-    segmenter, maskgd = deployable.segmenter, deployable.detector
-    # The multi-object test shows the whole-image detector each scene once per target: answered from memory.
-    whole = MemoisedDetector(load_trained(GraspLitModule, Path("models/grasp_whole_image")).model)
+    turns = stage["turns"]
+    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"), turns=turns)
+    segmenter, maskgd = deployable.segmenter, deployable.detect
+    # The baseline looks as Mask-GD does. The multi-object test shows it each scene once per target:
+    # answered from memory.
+    whole_image = MemoisedDetector(load_trained(GraspLitModule, Path("models/grasp_whole_image")).model)
+    whole = QuarterTurnEnsemble(whole_image, turns, bins)
 
     heuristic, seed = stage["heuristic"], stage["seed"]
 
@@ -193,7 +197,7 @@ def main() -> None:
     # whole-image detector told the target too: its best detection centred on the named object.
     multi_dir = Path("data/splits") / name / "multi_object"
     if multi_dir.exists():
-        baseline = Pipeline(WholeView(), whole, deployable.view, bins)
+        baseline = Pipeline(WholeView(), whole_image, deployable.view, bins, turns=turns)
         detections = params["train_grasp"]["model"]["detections_per_img"]
         results = {
             "maskgd": target_successes(deployable, multi_dir),

@@ -15,6 +15,7 @@ from maskgd.grasp import (
     encode_angle,
     from_detections,
     to_detection_targets,
+    turn_quarters,
     wrap_angle,
 )
 
@@ -138,3 +139,27 @@ def test_invalid_corners_and_labels_are_rejected():
         from_detections([BACKGROUND_LABEL], [[0, 0, 1, 1]])
     with pytest.raises(ValueError, match="out of range"):
         decode_angle(19)
+
+
+@given(grasps, st.integers(-5, 5))
+def test_quarter_turns_round_trip(grasp, turns):
+    width, height = 320.0, 200.0  # not square: each turn swaps the sides
+    turned_size = (height, width) if turns % 2 else (width, height)
+    back = turn_quarters(turn_quarters(as_array([grasp]), turns, width, height), -turns, *turned_size)
+    assert_same_grasp(Grasp(*back[0]), grasp, angle_tol=1e-6)
+
+
+@pytest.mark.parametrize("turns", [1, 2, 3, -1])
+def test_quarter_turns_follow_the_image_turned_by_rot90(turns):
+    # Two lit pixels: a grasp's centre and a point along its closing direction.
+    height, width = 40, 60
+    grasp = Grasp(20.5, 12.5, 0.0, 20, 6)  # closes along +x, at pixel (row 12, col 20)
+    image = np.zeros((height, width), dtype=np.uint8)
+    image[12, 20], image[12, 30] = 1, 2  # centre, and 10 px along the closing direction
+    turned = np.rot90(image, turns)
+    (cy,), (cx,) = np.nonzero(turned == 1)
+    (py,), (px,) = np.nonzero(turned == 2)
+    expected = Grasp(*turn_quarters(as_array([grasp]), turns, width, height)[0])
+    np.testing.assert_allclose([expected.x, expected.y], [cx + 0.5, cy + 0.5])
+    seen = wrap_angle(np.degrees(np.arctan2(-(py - cy), px - cx)))  # counter-clockwise on screen
+    assert angle_difference(expected.theta, seen) < 1e-9

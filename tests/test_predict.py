@@ -28,7 +28,7 @@ from maskgd.data.images import to_tensor, write_depth
 from maskgd.masks import whiten
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
-from maskgd.pipeline import PipelineError, crop_for_scale, parse_crop, parse_target
+from maskgd.pipeline import BUNDLE, PipelineError, crop_for_scale, parse_crop, parse_target
 from maskgd.serving import encode_image, log_pipeline_model
 from maskgd.tracking import GRASP, PIPELINE, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspLitModule
@@ -79,7 +79,7 @@ def test_grasps_come_back_in_the_input_frame(pipeline):
     image, _, (left, top, side) = view_image(rgb, None, VIEW)
     view_mask = ForegroundSegmenter().predict_masks(to_tensor(image)[None])[0].numpy()
     with torch.no_grad():
-        (detection,) = pipeline.detector([to_tensor(whiten(image, view_mask))])
+        (detection,) = pipeline.detect([to_tensor(whiten(image, view_mask))])
     expected = decode_detections(detection)[:3]
     assert len(found.grasps) == len(expected) > 0
     scale = side / VIEW.size
@@ -196,6 +196,16 @@ def test_a_saved_pipeline_loads_back_and_predicts_the_same(bundle, synthetic_roo
     assert first == Pipeline.load(bundle).predict(sample.rgb).to_dict()
     with pytest.raises(PipelineError, match="not a readable pipeline bundle"):
         Pipeline.load(bundle.parent)
+
+
+def test_a_bundle_keeps_how_many_turns_its_detector_looks_in(bundle, tmp_path):
+    loaded = Pipeline.load(bundle)
+    turned = Pipeline(loaded.segmenter, loaded.detector, loaded.view, 19, turns=3).save(tmp_path / "turned")
+    assert Pipeline.load(turned).turns == Pipeline.load(turned).detect.turns == 3
+    settings = json.loads((turned / BUNDLE).read_text())
+    del settings["turns"]  # a bundle from before the turns: one look
+    (turned / BUNDLE).write_text(json.dumps(settings))
+    assert Pipeline.load(turned).detect.turns == 1
 
 
 def one_step_checkpoint(module: L.LightningModule, batch, path: Path) -> Path:

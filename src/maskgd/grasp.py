@@ -110,6 +110,19 @@ def array_from_corners(points: np.ndarray) -> np.ndarray:
     return np.column_stack([centre[:, 0], centre[:, 1], np.atleast_1d(theta), np.hypot(*opening.T), np.hypot(*jaw.T)])
 
 
+def turn_quarters(array: np.ndarray, turns: int, width: float, height: float) -> np.ndarray:
+    """``(N, 5)`` grasps of a ``width`` x ``height`` image as they lie in that image turned ``turns``
+    quarter turns counter-clockwise on screen (``np.rot90(image, turns)``, ``torch.rot90(image,
+    turns, (-2, -1))``); a negative count turns back (give the turned image's size then)."""
+    array = as_array(array).copy()
+    for _ in range(turns % 4):
+        x, y = array[:, 0].copy(), array[:, 1].copy()
+        array[:, 0], array[:, 1] = y, width - x
+        array[:, 2] = wrap_angle(array[:, 2] + 90.0)
+        width, height = height, width
+    return array
+
+
 def to_detection_targets(array: np.ndarray, bins: int = DEFAULT_ANGLE_BINS) -> tuple[np.ndarray, np.ndarray]:
     """Detection labels ``1..bins`` and ``(N, 4)`` un-rotated boxes ``xmin, ymin, xmax, ymax``."""
     array = as_array(array)

@@ -31,6 +31,7 @@ from maskgd.data.images import to_tensor
 from maskgd.masks import whiten
 from maskgd.models.detector import ScoredGrasp, decode_detections
 from maskgd.models.segmenter import Segmenter
+from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.segment import predict_masks, reads_height
 
 BUNDLE = "pipeline.json"
@@ -123,6 +124,9 @@ class Pipeline:
     """Segmenter + detector + the view geometry they were trained on.
 
     ``min_object_area``: mask components smaller than this (in view pixels) are noise, not objects.
+    ``turns``: the detector looks at each object in this many quarter turns, and ``detect`` ranks
+    its grasps by what the turns agree on (:class:`~maskgd.models.turns.QuarterTurnEnsemble`; 1:
+    one look).
     """
 
     def __init__(
@@ -132,9 +136,12 @@ class Pipeline:
         view: ViewConfig,
         angle_bins: int,
         min_object_area: int = 30,
+        turns: int = 1,
     ) -> None:
         self.segmenter, self.detector = segmenter.eval(), detector.eval()
         self.view, self.angle_bins, self.min_object_area = view, angle_bins, min_object_area
+        self.turns = turns
+        self.detect = QuarterTurnEnsemble(self.detector, turns, angle_bins).eval()
 
     # Loading and saving.
 
@@ -178,7 +185,12 @@ class Pipeline:
         # Whole modules (pickled, as the registered stage models are): the bundle needs no configs to rebuild them.
         torch.save(self.segmenter, out_dir / "segmenter.pt")
         torch.save(self.detector, out_dir / "detector.pt")
-        settings = {"view": asdict(self.view), "angle_bins": self.angle_bins, "min_object_area": self.min_object_area}
+        settings = {
+            "view": asdict(self.view),
+            "angle_bins": self.angle_bins,
+            "min_object_area": self.min_object_area,
+            "turns": self.turns,
+        }
         (out_dir / BUNDLE).write_text(json.dumps(settings, indent=1) + "\n")
         return out_dir
 
@@ -192,7 +204,9 @@ class Pipeline:
         except (OSError, ValueError, RuntimeError, EOFError) as error:
             raise PipelineError(f"{bundle_dir}: not a readable pipeline bundle ({error})") from error
         view = ViewConfig.from_dict(settings["view"])
-        return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"])
+        # Bundles from before the quarter turns looked once.
+        turns = settings.get("turns", 1)
+        return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"], turns)
 
     # Prediction.
 
@@ -230,7 +244,7 @@ class Pipeline:
         frame_masks = [_to_frame(m, (height, width), (left, top, side)) for m in view_masks]
         chosen, note = _choose(target, frame_masks)
         whitened = [to_tensor(whiten(image, view_masks[i])) for i in chosen]
-        detections = self.detector(whitened) if whitened else []
+        detections = self.detect(whitened) if whitened else []
         grasps = {
             i: tuple(
                 ScoredGrasp(

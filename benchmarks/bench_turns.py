@@ -1,0 +1,125 @@
+"""How many quarter turns the detectors look in (``evaluate.turns``), and how many proposals each look
+keeps (``train_grasp.model.rpn_post_nms_top_n_test``), chosen on a world the test never comes from.
+
+The world: the default synthetic dataset generated with another seed (``--seed``, default 1), so
+that every object in it is new to the trained models and none is a test object of the project. The
+benchmark makes it in ``--world`` (a clone of this repository whose data stages run there) unless it
+is there already, then scores the project's trained models on all its views but the training ones:
+top-1 accuracy of Mask-GD's detector with the true and with the segmenter's masks, and of the
+whole-image detector, for each number of looks and proposals; and the detector's time per view.
+
+    python benchmarks/bench_turns.py --project /tmp/run-a --world /tmp/world1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from maskgd.data.images import to_tensor
+from maskgd.data.prepared import read_index, read_view
+from maskgd.evaluation import MemoisedDetector, top1_predictions
+from maskgd.masks import whiten
+from maskgd.metrics import image_successes
+from maskgd.models.turns import QuarterTurnEnsemble
+from maskgd.segment import predict_masks
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
+from maskgd.training.segmentation import SegmenterLitModule
+
+from common import REPO, clone_env, context
+
+PARTS = ("val", "test_image_wise", "test_object_wise", "background_shift")
+PROPOSALS = (30, 10, 5)
+
+
+def make_world(world: Path, seed: int) -> Path:
+    """The data stages of the default pipeline, with the synthetic seed changed, in a clone at ``world``."""
+    prepared = world / "data" / "prepared" / "synthetic"
+    if (prepared / "view.json").exists():
+        return prepared
+    subprocess.run(["git", "clone", "-q", str(REPO), str(world)], check=True)
+    params = yaml.safe_load((world / "params.yaml").read_text())
+    params["datasets"]["synthetic"]["synthetic"]["seed"] = seed
+    (world / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    subprocess.run([sys.executable, "-m", "dvc", "repro", "augment"], cwd=world, env=clone_env(world), check=True)
+    return prepared
+
+
+def views_of(prepared: Path, segmenter) -> dict[str, list]:
+    """Each part's whitened views (true and predicted masks), original views and grasps."""
+    data: dict[str, list] = {"true": [], "predicted": [], "whole": [], "truths": [], "part": []}
+    for part in PARTS:
+        records = read_index(prepared / part)
+        views = [read_view(prepared / part, record) for record in records]
+        masks = predict_masks(segmenter, [v.image for v in views], [v.depth for v in views])
+        data["true"] += [whiten(v.image, v.mask) for v in views]
+        data["predicted"] += [whiten(v.image, m) for v, m in zip(views, masks, strict=True)]
+        data["whole"] += [v.image for v in views]
+        data["truths"] += [r.grasp_list for r in records]
+        data["part"] += [part] * len(records)
+    return data
+
+
+def ms_per_view(detector, images: list[np.ndarray], turns: int) -> float:
+    ensemble = QuarterTurnEnsemble(detector, turns).eval()
+    tensors = [to_tensor(image) for image in images]
+    with torch.no_grad():
+        ensemble(tensors[:4])  # warm-up
+        start = time.perf_counter()
+        for i in range(0, len(tensors), 8):
+            ensemble(tensors[i : i + 8])
+    return round(1000 * (time.perf_counter() - start) / len(tensors), 1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--project", type=Path, required=True, help="a project whose default pipeline has run")
+    parser.add_argument("--world", type=Path, required=True, help="where the other world's data is (or goes)")
+    parser.add_argument("--seed", type=int, default=1, help="its synthetic seed (the project's is 0)")
+    args = parser.parse_args()
+    prepared = make_world(args.world, args.seed)
+    models = args.project / "models"
+    segmenter = load_trained(SegmenterLitModule, models / "segmenter").model
+    detectors = {
+        "maskgd": load_trained(GraspLitModule, models / "grasp").model,
+        "whole_image": load_trained(GraspLitModule, models / "grasp_whole_image").model,
+    }
+    data = views_of(prepared, segmenter)
+    rows = {("maskgd", "true"), ("maskgd", "predicted"), ("whole_image", "whole")}
+    results: dict = {"context": context(), "world": str(args.world), "seed": args.seed, "views": {}}
+    for part in PARTS:
+        results["views"][part] = data["part"].count(part)
+    for proposals in PROPOSALS:
+        for detector in detectors.values():  # what DetectorConfig.rpn_post_nms_top_n_test sets
+            detector.rpn._post_nms_top_n["testing"] = proposals
+        for name, images in sorted(rows):
+            # One memory per row: each count of looks reuses the looks of the smaller ones.
+            memory = MemoisedDetector(detectors[name])
+            for turns in range(1, 5):
+                predictions = top1_predictions(QuarterTurnEnsemble(memory, turns), data[images], 19)
+                right = image_successes(predictions, data["truths"])
+                key = f"{name}/{images}/proposals={proposals}/turns={turns}"
+                results[key] = {
+                    "all": f"{int(np.sum(right))}/{len(right)}",
+                    "accuracy": round(float(np.mean(right)), 4),
+                    **{p: int(np.sum([r for r, q in zip(right, data["part"], strict=True) if q == p])) for p in PARTS},
+                }
+                print(key, results[key], flush=True)
+        for turns in (1, 4):
+            results[f"ms_per_view/proposals={proposals}/turns={turns}"] = ms_per_view(
+                detectors["maskgd"], data["true"][:64], turns
+            )
+    print(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
