@@ -24,7 +24,7 @@ from maskgd import Pipeline
 from maskgd.augment import ViewConfig, view_image
 from maskgd.cli import main as cli
 from maskgd.data import read_cornell
-from maskgd.data.images import to_tensor, write_depth
+from maskgd.data.images import read_rgb, to_tensor, write_depth
 from maskgd.masks import whiten
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
@@ -260,6 +260,10 @@ def test_predict_command_reports_each_image_and_draws_overlays(bundle, synthetic
 
     assert cli(["predict", str(good[0]), "--model", str(bundle)]) == 0
     assert json.loads(capsys.readouterr().out)["images"][0]["image"] == str(good[0])
+    # --turns: the saved models, looking in four quarter turns.
+    assert cli(["predict", str(good[0]), "--model", str(bundle), "--turns", "4"]) == 0
+    four = Pipeline.load(bundle).with_turns(4).predict(read_rgb(good[0])).to_dict()
+    assert json.loads(capsys.readouterr().out)["images"][0]["objects"] == json.loads(json.dumps(four))["objects"]
 
 
 def test_predict_command_refuses_a_missing_model_or_a_mismatched_depth(bundle, synthetic_root, tmp_path, capsys):

@@ -78,6 +78,7 @@ def _predict(args: argparse.Namespace) -> int:
     target = parse_target(args.target)
     try:
         pipeline = load_pipeline(args.model, args.root)
+        pipeline = pipeline.with_turns(args.turns) if args.turns else pipeline
         crop = crop_for_scale(pipeline.view, args.scale) if args.scale else parse_crop(args.crop)
     except (PipelineError, ValueError) as error:
         print(f"maskgd predict: {error}", file=sys.stderr)
@@ -159,6 +160,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--target", default="all", help="all, largest, an object's index (largest first), or a pixel x,y on it"
     )
     predict.add_argument("--top-k", type=int, default=5, help="grasps per object")
+    predict.add_argument(
+        "--turns",
+        type=int,
+        choices=range(1, 5),
+        help="quarter turns the detector looks at each object in (default: the model's, as it was evaluated)",
+    )
     framing = predict.add_mutually_exclusive_group()
     framing.add_argument(
         "--crop",

@@ -143,6 +143,10 @@ class Pipeline:
         self.turns = turns
         self.detect = QuarterTurnEnsemble(self.detector, turns, angle_bins).eval()
 
+    def with_turns(self, turns: int) -> Pipeline:
+        """The same models, looking ``turns`` quarter turns (more accurate or faster than as saved)."""
+        return Pipeline(self.segmenter, self.detector, self.view, self.angle_bins, self.min_object_area, turns)
+
     # Loading and saving.
 
     @classmethod
