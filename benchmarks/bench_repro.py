@@ -41,6 +41,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
     args = parser.parse_args()
+    # Before cloning: the commit is the one the clone gets, even if the repository moves on meanwhile.
+    setting = context()
     with tempfile.TemporaryDirectory() as scratch:
         clone = args.keep or Path(scratch) / "maskgd"
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
@@ -69,7 +71,7 @@ def main() -> None:
         "multi_object": evaluation.get("multi_object"),
         "segmentation_iou": evaluation.get("segmentation_iou"),
     }
-    print(json.dumps({"benchmark": "default dvc repro in a fresh clone", **context(), "results": results}, indent=2))
+    print(json.dumps({"benchmark": "default dvc repro in a fresh clone", **setting, "results": results}, indent=2))
 
 
 if __name__ == "__main__":
