@@ -146,7 +146,7 @@ train_grasp:
     rpn_pre_nms_top_n_test: 1000
     rpn_post_nms_top_n_train: 300
     # 10 proposals, not 30, into the test-time heads: on a world of other objects Mask-GD's top-1
-    # 88.7 -> 92.4% with predicted masks (92.4 -> 93.9 with true ones), and 1.7x faster a view
+    # 88.7 -> 92.4% with predicted masks (92.4 -> 93.9 with true ones), and 1.5x faster a view
     # (benchmarks/bench_turns.py): fewer spurious proposals to win the top-1.
     rpn_post_nms_top_n_test: 10
     sampled_rois: 16              # RoIs per image through layer4 in training: its main cost
