@@ -13,7 +13,7 @@ from pathlib import Path
 
 import cv2
 
-from maskgd.data.images import read_rgb
+from maskgd.data.images import read_depth, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.evaluation import measure_latency
 from maskgd.models.detector import DetectorConfig, build_detector
@@ -32,9 +32,11 @@ def main() -> None:
     part = root / "data/prepared/synthetic/test_image_wise"
     records = read_index(part)[:30]
     images = [read_rgb(part / "images" / f"{r.key}.png") for r in records]
+    # The default segmenter reads height above the table: its time includes making it from depth.
+    depths = [read_depth(part / "depth" / f"{r.key}.tiff") if r.has_depth else None for r in records]
     segmenter = load_trained(SegmenterLitModule, root / "models/segmenter").model
     detector = load_trained(GraspLitModule, root / "models/grasp").model
-    default = measure_latency(segmenter, detector, images)
+    default = measure_latency(segmenter, detector, images, depths)
     paper_segmenter = Segmenter(SegmenterConfig(encoder="vgg16", width=1.0, decoder_channels=(32, 64, 128, 256)))
     paper_detector = build_detector(DetectorConfig(depth=101, image_size=600, anchor_sizes=(128, 256, 512)))
     paper = measure_latency(paper_segmenter, paper_detector, [cv2.resize(i, (227, 227)) for i in images[:10]], warmup=2)
@@ -46,7 +48,7 @@ def main() -> None:
             "fps": round(latency.fps, 2),
         }
         for profile, latency in (
-            ("default (160 px view, VGG16x0.25 @96, ResNet-18 @256)", default),
+            ("default (160 px view, VGG16x0.25 @96 reading height, ResNet-18 @256)", default),
             ("paper (227 px view, VGG16 U-Net++, ResNet-101 @600)", paper),
         )
     }
