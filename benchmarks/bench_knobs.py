@@ -9,12 +9,15 @@ views, on the test views per table family, on the held-out family's views and on
 overrides of ``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy
 on the validation and test views whitened with their true masks, per shape too. ``--augment
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
-changed (the project's other data is linked, not copied). Both score the weights of the last epoch
+changed (the project's other data is linked, not copied). ``--world DIR`` (``grasp``) scores the detector
+on a world of another seed too (``benchmarks/bench_turns.py`` makes one): 408 views of objects that
+are neither training nor test objects, where a choice may look. Both score the weights of the last epoch
 (the stages keep the best validation epoch: the same one when validation rises to the end) in
 float32, and log nothing to MLflow.
 
     python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
+    python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S max_epochs=4 --world /tmp/world1
 """
 
 from __future__ import annotations
@@ -48,6 +51,8 @@ from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitMod
 from common import REPO, clone_env, context, right_by_shape
 
 TEST_PARTS = ("test_image_wise", "test_object_wise")
+# The views of another world (benchmarks/bench_turns.py makes one) that no training used.
+WORLD_PARTS = ("val", *TEST_PARTS, "background_shift")
 
 
 def parse_settings(pairs: list[str]) -> dict:
@@ -130,7 +135,7 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
     return figures
 
 
-def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path) -> dict:
+def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path, world: Path | None) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
     data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
@@ -139,9 +144,24 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path) ->
     trainer(stage["max_epochs"], params["trainer"]["precision"]).fit(module, data)
     seconds = time.perf_counter() - began
     detector = module.model.float().eval()
-    config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
     figures: dict = {"fit_seconds": round(seconds, 1)}
-    for part in ("val", *TEST_PARTS):
+    figures |= true_mask_accuracy(detector, params, prepared, ("val", *TEST_PARTS), bins)
+    if world is not None:
+        world_params = yaml.safe_load((world / "params.yaml").read_text())
+        figures["world"] = true_mask_accuracy(
+            detector, world_params, world / "data/prepared" / world_params["dataset"], WORLD_PARTS, bins
+        )
+        right = sum(int(f["right"]) for f in figures["world"].values())
+        views = sum(f["views"] for f in figures["world"].values())
+        figures["world"]["all"] = {"accuracy": round(right / views, 4), "views": views}
+    return figures
+
+
+def true_mask_accuracy(detector, params: dict, prepared: Path, parts, bins: int) -> dict:
+    """Top-1 accuracy on each part's views whitened with their true masks, per shape too."""
+    config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
+    figures = {}
+    for part in parts:
         records = read_index(prepared / part)
         images = [
             whiten(
@@ -154,6 +174,7 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path) ->
         shapes = [make_object(config, int(r.object_id)).shape for r in records]
         figures[part] = {
             "accuracy": round(float(np.mean(successes)), 4),
+            "right": int(np.sum(successes)),
             "views": len(records),
             "by_shape": right_by_shape(shapes, successes),
         }
@@ -166,6 +187,9 @@ def main() -> None:
     parser.add_argument("stage", choices=("segmenter", "grasp"))
     parser.add_argument("-S", dest="settings", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--augment", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--world", type=Path, help="grasp: also score on this world's views (a bench_turns.py world of another seed)"
+    )
     args = parser.parse_args()
     project = args.project.resolve()
     params = yaml.safe_load((project / "params.yaml").read_text())
@@ -179,7 +203,7 @@ def main() -> None:
         if args.stage == "segmenter":
             figures = segmenter_figures(project, params, stage, prepared)
         else:
-            figures = grasp_figures(params, stage, prepared, segmented)
+            figures = grasp_figures(params, stage, prepared, segmented, args.world)
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
     changed = {key: changes, "augment.augmentation": augmentation}
     print(json.dumps(header | {"changed": changed, "figures": figures}, indent=1))
