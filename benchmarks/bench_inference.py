@@ -13,8 +13,7 @@ from pathlib import Path
 
 import cv2
 
-from maskgd.data.images import read_depth, read_rgb
-from maskgd.data.prepared import read_index
+from maskgd.data.prepared import read_index, read_view
 from maskgd.evaluation import measure_latency
 from maskgd.models.detector import DetectorConfig, build_detector
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
@@ -31,9 +30,9 @@ def main() -> None:
     root = parser.parse_args().root
     part = root / "data/prepared/synthetic/test_image_wise"
     records = read_index(part)[:30]
-    images = [read_rgb(part / "images" / f"{r.key}.png") for r in records]
+    views = [read_view(part, r) for r in records]
     # The default segmenter reads height above the table: its time includes making it from depth.
-    depths = [read_depth(part / "depth" / f"{r.key}.tiff") if r.has_depth else None for r in records]
+    images, depths = [v.image for v in views], [v.depth for v in views]
     segmenter = load_trained(SegmenterLitModule, root / "models/segmenter").model
     detector = load_trained(GraspLitModule, root / "models/grasp").model
     default = measure_latency(segmenter, detector, images, depths)

@@ -69,8 +69,8 @@ def views_of(prepared: Path, segmenter) -> dict[str, list]:
     return data
 
 
-def ms_per_view(detector, images: list[np.ndarray], turns: int) -> float:
-    ensemble = QuarterTurnEnsemble(detector, turns).eval()
+def ms_per_view(detector, images: list[np.ndarray], turns: int, bins: int) -> float:
+    ensemble = QuarterTurnEnsemble(detector, turns, bins).eval()
     tensors = [to_tensor(image) for image in images]
     with torch.no_grad():
         ensemble(tensors[:4])  # warm-up
@@ -89,10 +89,12 @@ def main() -> None:
     prepared = make_world(args.world, args.seed)
     models = args.project / "models"
     segmenter = load_trained(SegmenterLitModule, models / "segmenter").model
-    detectors = {
-        "maskgd": load_trained(GraspLitModule, models / "grasp").model,
-        "whole_image": load_trained(GraspLitModule, models / "grasp_whole_image").model,
+    modules = {
+        "maskgd": load_trained(GraspLitModule, models / "grasp"),
+        "whole_image": load_trained(GraspLitModule, models / "grasp_whole_image"),
     }
+    detectors = {name: module.model for name, module in modules.items()}
+    bins = modules["maskgd"].config.angle_bins
     data = views_of(prepared, segmenter)
     rows = {("maskgd", "true"), ("maskgd", "predicted"), ("whole_image", "whole")}
     results: dict = {"context": context(), "world": str(args.world), "seed": args.seed, "views": {}}
@@ -105,7 +107,7 @@ def main() -> None:
             # One memory per row: each count of looks reuses the looks of the smaller ones.
             memory = MemoisedDetector(detectors[name])
             for turns in range(1, 5):
-                predictions = top1_predictions(QuarterTurnEnsemble(memory, turns), data[images], 19)
+                predictions = top1_predictions(QuarterTurnEnsemble(memory, turns, bins), data[images], bins)
                 right = image_successes(predictions, data["truths"])
                 key = f"{name}/{images}/proposals={proposals}/turns={turns}"
                 results[key] = {
@@ -116,7 +118,7 @@ def main() -> None:
                 print(key, results[key], flush=True)
         for turns in (1, 4):
             results[f"ms_per_view/proposals={proposals}/turns={turns}"] = ms_per_view(
-                detectors["maskgd"], data["true"][:64], turns
+                detectors["maskgd"], data["true"][:64], turns, bins
             )
     print(json.dumps(results, indent=1))
 

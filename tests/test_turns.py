@@ -20,7 +20,7 @@ def detection(grasps: list[Grasp], scores: list[float]) -> dict[str, torch.Tenso
 
 
 class Scripted(nn.Module):
-    """Answers each call with the next scripted detections, one per image, and records the images."""
+    """Answers every call with its scripted detections, one per image in order, and records the images' shapes."""
 
     def __init__(self, answers: list[dict[str, torch.Tensor]]) -> None:
         super().__init__()

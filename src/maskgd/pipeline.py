@@ -140,8 +140,11 @@ class Pipeline:
     ) -> None:
         self.segmenter, self.detector = segmenter.eval(), detector.eval()
         self.view, self.angle_bins, self.min_object_area = view, angle_bins, min_object_area
-        self.turns = turns
         self.detect = QuarterTurnEnsemble(self.detector, turns, angle_bins).eval()
+
+    @property
+    def turns(self) -> int:
+        return self.detect.turns
 
     def with_turns(self, turns: int) -> Pipeline:
         """The same models, looking ``turns`` quarter turns (more accurate or faster than as saved)."""
