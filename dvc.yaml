@@ -20,6 +20,7 @@ stages:
       - pipelines/download.py
       - pipelines/common.py
       - src/maskgd/data
+      - src/maskgd/gripper.py  # the synthetic labeller's finger geometry
     params:
       - dataset
       - datasets.${dataset}
@@ -50,6 +51,7 @@ stages:
       - pipelines/split.py
       - src/maskgd/splits.py
       - src/maskgd/data/synthetic
+      - src/maskgd/gripper.py
       - data/raw/${dataset}
       - data/masks/${dataset}
     params:
@@ -181,6 +183,8 @@ stages:
       - src/maskgd/evaluation.py
       - src/maskgd/baselines.py
       - src/maskgd/metrics.py
+      - src/maskgd/gripper.py
+      - src/maskgd/models/opening.py
       - src/maskgd/models/turns.py
       - src/maskgd/registry.py
       - src/maskgd/pipeline.py

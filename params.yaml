@@ -185,6 +185,16 @@ evaluate:
   # gained 1.5 points with predicted masks and none with true ones on a world of other objects
   # (benchmarks/bench_turns.py, docs/benchmarks.md). 1: one look.
   turns: 1
+  # Mask-GD's detections re-scored by how well each opening fits the stretch of its object's mask
+  # the fingers would close on (maskgd.models.opening): a detection loses weight x |log(w / needed)|
+  # (capped at 1). finger_margin: the fingers' room beyond the object in view pixels (the synthetic
+  # gripper's 6 at the 640 x 480 frame); jaw_share: the middle of the jaw the stretch is judged over.
+  # On a world of other objects: top-1 92.4 -> 94.4% with predicted masks, 93.9 -> 95.1% with true
+  # ones, 2 ms a view (benchmarks/bench_opening.py, docs/benchmarks.md). weight 0: no check.
+  opening_check:
+    weight: 0.2
+    finger_margin: 3
+    jaw_share: 0.5
   latency_images: 30   # images timed at batch 1, after a warm-up
   seed: 0              # of the bootstrap intervals (over test images)
   heuristic:           # the principal-axis baseline's fixed rectangle, in view pixels

@@ -80,13 +80,19 @@ def ms_per_view(detector, images: list[np.ndarray], turns: int, bins: int) -> fl
     return round(1000 * (time.perf_counter() - start) / len(tensors), 1)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def world_arguments(description: str) -> tuple[argparse.Namespace, Path]:
+    """The command line of a benchmark on the other world (``--project``, ``--world``, ``--seed``),
+    and the world's prepared data, made first if it is not there."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--project", type=Path, required=True, help="a project whose default pipeline has run")
     parser.add_argument("--world", type=Path, required=True, help="where the other world's data is (or goes)")
     parser.add_argument("--seed", type=int, default=1, help="its synthetic seed (the project's is 0)")
     args = parser.parse_args()
-    prepared = make_world(args.world, args.seed)
+    return args, make_world(args.world, args.seed)
+
+
+def main() -> None:
+    args, prepared = world_arguments(__doc__)
     models = args.project / "models"
     segmenter = load_trained(SegmenterLitModule, models / "segmenter").model
     modules = {

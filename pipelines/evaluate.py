@@ -11,7 +11,7 @@ the same rows on real frames (``evaluate.real_frames``) that no stage trained on
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import mlflow
@@ -36,6 +36,7 @@ from maskgd.evaluation import (
     top1_predictions,
 )
 from maskgd.masks import mask_iou, mean_mask_iou, whiten
+from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.overlays import draw_grasps, mask_overlay
 from maskgd.pipeline import Pipeline, WholeView
@@ -102,12 +103,13 @@ def main() -> None:
     stage, split_params = params["evaluate"], params["split"]
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name
     bins = params["train_grasp"]["model"]["angle_bins"]
-    # The deployable pipeline (registered as `maskgd` below): its segmenter and detector are Mask-GD's rows.
-    turns = stage["turns"]
-    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"), turns=turns)
+    # The deployable pipeline (registered as `maskgd` below): its segmenter and detector are Mask-GD's
+    # rows, its detections checked against the mask of the view they come from.
+    turns, opening = stage["turns"], OpeningCheckConfig(**stage["opening_check"])
+    deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"), turns=turns, opening=opening)
     segmenter, maskgd = deployable.segmenter, deployable.detect
-    # The baseline looks as Mask-GD does. The multi-object test shows it each scene once per target:
-    # answered from memory.
+    # The baseline looks as Mask-GD does, with no mask to check against. The multi-object test shows
+    # it each scene once per target: answered from memory.
     whole_image = MemoisedDetector(load_trained(GraspLitModule, Path("models/grasp_whole_image")).model)
     whole = QuarterTurnEnsemble(whole_image, turns, bins)
 
@@ -122,7 +124,7 @@ def main() -> None:
             "heuristic_gt_mask": [principal_axis_grasp(m, **heuristic) for m in data["true_masks"]],
         }
 
-    metrics: dict = {}
+    metrics: dict = {"detection": {"turns": turns, "opening_check": asdict(opening)}}
     pooled: dict[str, list] = {}
     pooled_truths: list = []
     ious, examples, sweeps, confusion = [], {}, {}, []

@@ -34,3 +34,4 @@ train_grasp.batch_size: 8
 train_grasp.num_workers: 8
 trainer.accelerator: gpu
 trainer.precision: bf16-mixed
+evaluate.opening_check.finger_margin: 4  # the default's 3 view pixels at 160, scaled to the 227 px view

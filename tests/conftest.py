@@ -12,10 +12,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from maskgd.data.cornell import write_rectangles
 from maskgd.data.synthetic import SyntheticConfig, generate
+from maskgd.grasp import Grasp, as_array, to_detection_targets
 
 REPO = Path(__file__).resolve().parents[1]
 # shared/ lies beside the repository (in CI too); MASKGD_REALDATA points elsewhere.
@@ -189,3 +191,13 @@ def write_frame(dataset, index: int, folder: Path, name: str, corners: bool = Fa
         (folder / f"{name}_grasps.csv").write_text("x,y,theta,w,h\n" + rows)
     if depth:
         shutil.copy(dataset.entries[index].depth_path, folder / f"{name}_depth.tiff")
+
+
+def detection(grasps: list[Grasp], scores: list[float]) -> dict[str, torch.Tensor]:
+    """A detector's answer for one image (``boxes``, ``labels``, ``scores``) that decodes to ``grasps``."""
+    labels, boxes = to_detection_targets(as_array(grasps))
+    return {
+        "boxes": torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4),
+        "labels": torch.tensor(labels, dtype=torch.int64),
+        "scores": torch.tensor(scores, dtype=torch.float32),
+    }

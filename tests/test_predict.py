@@ -27,6 +27,7 @@ from maskgd.data import read_cornell
 from maskgd.data.images import read_rgb, to_tensor, write_depth
 from maskgd.masks import whiten
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
+from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.pipeline import BUNDLE, PipelineError, crop_for_scale, parse_crop, parse_target
 from maskgd.serving import encode_image, log_pipeline_model
@@ -198,14 +199,18 @@ def test_a_saved_pipeline_loads_back_and_predicts_the_same(bundle, synthetic_roo
         Pipeline.load(bundle.parent)
 
 
-def test_a_bundle_keeps_how_many_turns_its_detector_looks_in(bundle, tmp_path):
+def test_a_bundle_keeps_its_turns_and_opening_check(bundle, tmp_path):
     loaded = Pipeline.load(bundle)
-    turned = Pipeline(loaded.segmenter, loaded.detector, loaded.view, 19, turns=3).save(tmp_path / "turned")
-    assert Pipeline.load(turned).turns == Pipeline.load(turned).detect.turns == 3
-    settings = json.loads((turned / BUNDLE).read_text())
-    del settings["turns"]  # a bundle from before the turns: one look
-    (turned / BUNDLE).write_text(json.dumps(settings))
-    assert Pipeline.load(turned).detect.turns == 1
+    opening = OpeningCheckConfig(weight=0.3, finger_margin=2.5, jaw_share=0.75)
+    saved = Pipeline(loaded.segmenter, loaded.detector, loaded.view, 19, turns=3, opening=opening).save(tmp_path / "p")
+    again = Pipeline.load(saved)
+    assert again.turns == again.detect.detector.turns == 3
+    assert again.opening == again.detect.config == opening
+    assert again.with_turns(2).opening == opening
+    settings = json.loads((saved / BUNDLE).read_text())
+    del settings["turns"], settings["opening_check"]  # a bundle from before both: one look, no check
+    (saved / BUNDLE).write_text(json.dumps(settings))
+    assert Pipeline.load(saved).turns == 1 and Pipeline.load(saved).opening.weight == 0
 
 
 def one_step_checkpoint(module: L.LightningModule, batch, path: Path) -> Path:

@@ -88,8 +88,10 @@ def test_report_renders_like_the_paper_tables():
         "segmentation_iou": 0.96,
         "fps": 12.5,
         "latency_ms": {"segment": 15.0, "detect": 65.0},
+        "detection": {"turns": 1, "opening_check": {"weight": 0.2, "finger_margin": 3, "jaw_share": 0.5}},
     }
     report = render_report(metrics, "synthetic", "rgb")
+    assert "Both detectors: one look a view; Mask-GD's grasps re-scored by the opening check" in report
     assert "| **ours: Mask-GD (predicted masks)** | 95.0 (90.0-98.0) | 95.0 (90.0-98.0) | 12.5 (CPU) |" in report
     assert "| baseline: principal-axis heuristic (true masks) | 45.0 (40.0-48.0) | 45.0 (40.0-48.0) | - |" in report
     # Table III: pooled tests, after the shift, the drop.
@@ -99,6 +101,8 @@ def test_report_renders_like_the_paper_tables():
     assert "| paper: Seg + Grasp | 97.1 | 96.8 | 0.3 |" in report
     assert "told the target (its best detection centred on the object) | 60.0 |" in report
     assert "Table II" in report and "96.4" in report
+    metrics["detection"] = {"turns": 4, "opening_check": {"weight": 0.0, "finger_margin": 3, "jaw_share": 0.5}}
+    assert "Both detectors: 4 quarter-turn looks a view; no opening check." in render_report(metrics, "s", "rgb")
 
 
 def test_runs_are_dirty_only_when_code_or_settings_changed(tmp_path):

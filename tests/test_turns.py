@@ -3,20 +3,13 @@ import pytest
 import torch
 from torch import nn
 
-from maskgd.grasp import Grasp, as_array, to_detection_targets, turn_quarters
+from maskgd.grasp import Grasp, as_array, turn_quarters
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.turns import LOOKS, QuarterTurnEnsemble
 
+from conftest import detection
+
 HEIGHT, WIDTH = 48, 64  # not square, so that a turn that forgot the sides' swap lands elsewhere
-
-
-def detection(grasps: list[Grasp], scores: list[float]) -> dict[str, torch.Tensor]:
-    labels, boxes = to_detection_targets(as_array(grasps))
-    return {
-        "boxes": torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4),
-        "labels": torch.tensor(labels, dtype=torch.int64),
-        "scores": torch.tensor(scores, dtype=torch.float32),
-    }
 
 
 class Scripted(nn.Module):

@@ -263,6 +263,21 @@ METHODS = (
 )
 
 
+def _ranking_note(detection: dict | None) -> list[str]:
+    """How the detectors ranked their grasps (``metrics["detection"]``), as report lines."""
+    if not detection:
+        return []
+    looks = "one look" if detection["turns"] == 1 else f"{detection['turns']} quarter-turn looks"
+    check = detection["opening_check"]
+    checked = (
+        f"Mask-GD's grasps re-scored by the opening check against their mask (weight {check['weight']}, "
+        f"finger margin {check['finger_margin']} px); the whole-image detector has no mask to check against."
+        if check["weight"]
+        else "no opening check."
+    )
+    return ["", f"Both detectors: {looks} a view; {checked}"]
+
+
 def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
     """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours and
     every accuracy of ours with its bootstrap 95% interval."""
@@ -278,6 +293,7 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         "figures are for the real Cornell and Jacquard datasets on a GPU; ours are for the data and profile named",
         "above. The heuristic puts a fixed rectangle at the mask's centroid, closing across its minor principal",
         "axis: a figure it matches says little.",
+        *_ranking_note(metrics.get("detection")),
         "",
         "## Table I: image-wise and object-wise accuracy",
         "",

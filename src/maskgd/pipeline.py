@@ -30,6 +30,7 @@ from maskgd.augment import Framing, ViewConfig, view_image
 from maskgd.data.images import to_tensor
 from maskgd.masks import whiten
 from maskgd.models.detector import ScoredGrasp, decode_detections
+from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.segment import predict_masks, reads_height
@@ -126,7 +127,8 @@ class Pipeline:
     ``min_object_area``: mask components smaller than this (in view pixels) are noise, not objects.
     ``turns``: the detector looks at each object in this many quarter turns, and ``detect`` ranks
     its grasps by what the turns agree on (:class:`~maskgd.models.turns.QuarterTurnEnsemble`; 1:
-    one look).
+    one look). ``opening``: each grasp then re-scored by how well its opening fits the object's
+    mask (:class:`~maskgd.models.opening.OpeningCheck`; by default no check).
     """
 
     def __init__(
@@ -137,18 +139,26 @@ class Pipeline:
         angle_bins: int,
         min_object_area: int = 30,
         turns: int = 1,
+        opening: OpeningCheckConfig | None = None,
     ) -> None:
         self.segmenter, self.detector = segmenter.eval(), detector.eval()
         self.view, self.angle_bins, self.min_object_area = view, angle_bins, min_object_area
-        self.detect = QuarterTurnEnsemble(self.detector, turns, angle_bins).eval()
+        looks = QuarterTurnEnsemble(self.detector, turns, angle_bins)
+        self.detect = OpeningCheck(looks, opening or OpeningCheckConfig(), angle_bins).eval()
 
     @property
     def turns(self) -> int:
-        return self.detect.turns
+        return self.detect.detector.turns
+
+    @property
+    def opening(self) -> OpeningCheckConfig:
+        return self.detect.config
 
     def with_turns(self, turns: int) -> Pipeline:
         """The same models, looking ``turns`` quarter turns (more accurate or faster than as saved)."""
-        return Pipeline(self.segmenter, self.detector, self.view, self.angle_bins, self.min_object_area, turns)
+        return Pipeline(
+            self.segmenter, self.detector, self.view, self.angle_bins, self.min_object_area, turns, self.opening
+        )
 
     # Loading and saving.
 
@@ -197,6 +207,7 @@ class Pipeline:
             "angle_bins": self.angle_bins,
             "min_object_area": self.min_object_area,
             "turns": self.turns,
+            "opening_check": asdict(self.opening),
         }
         (out_dir / BUNDLE).write_text(json.dumps(settings, indent=1) + "\n")
         return out_dir
@@ -211,9 +222,10 @@ class Pipeline:
         except (OSError, ValueError, RuntimeError, EOFError) as error:
             raise PipelineError(f"{bundle_dir}: not a readable pipeline bundle ({error})") from error
         view = ViewConfig.from_dict(settings["view"])
-        # Bundles from before the quarter turns looked once.
+        # Bundles from before the quarter turns looked once, and from before the opening check had none.
         turns = settings.get("turns", 1)
-        return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"], turns)
+        opening = OpeningCheckConfig(**settings.get("opening_check", {}))
+        return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"], turns, opening)
 
     # Prediction.
 
