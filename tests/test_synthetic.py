@@ -207,6 +207,8 @@ def test_cli_synthesize_and_inspect(tmp_path, capsys):
         {"images": 0},
         {"depth_format": "png"},
         {"first_image_id": 9999},
+        {"max_grasps": 0},
+        {"label_tries": 0},
     ],
 )
 def test_bad_configs_are_refused(bad):
@@ -225,6 +227,23 @@ def test_every_part_of_an_object_gets_labels():
         scene = render_scene(config, index, tables)
         head_diameter = max(g.w for g in scene.grasps)
         assert any(g.w < 0.6 * head_diameter for g in scene.grasps), f"scene {index}: no grasp on the grip"
+
+
+def test_a_rings_labels_go_all_round_its_rim():
+    # A rim holds more good grasps than 20 labels could hold: with that cap, gaps of 60 degrees were
+    # left where a detector's rim grasp, valid by the labeller's own rule, scored as a failure.
+    config = SyntheticConfig(images=70)
+    tables = make_tables(config)
+    rings = [i for i in range(config.images) if make_object(config, i % config.objects).shape == "ring"]
+    assert len(rings) >= 5
+    for index in rings:
+        scene = render_scene(config, index, tables)
+        ys, xs = np.nonzero(scene.mask)
+        around = np.sort(
+            np.degrees(np.arctan2([g.y - ys.mean() for g in scene.grasps], [g.x - xs.mean() for g in scene.grasps]))
+        )
+        gaps = np.diff(np.concatenate([around, around[:1] + 360]))
+        assert gaps.max() < 45, f"scene {index}: no label over {gaps.max():.0f} degrees of the rim"
 
 
 def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(tmp_path):

@@ -20,8 +20,10 @@ class SyntheticConfig:
     """What to generate. ``backgrounds``: the table families scenes are drawn from (each scene picks
     one, and one of its ``tables_per_family`` tables); ``images_per_object`` poses of each object;
     ``max_opening`` and the jaw
-    sizes are the gripper's, in pixels; ``max_grasps`` labels per object at most (20, Jacquard's
-    density: with Cornell's 5 to 10, good grasps between two labels along a bar fail the metric);
+    sizes are the gripper's, in pixels; ``max_grasps`` labels per object at most, found in
+    ``label_tries`` tries (a few labels, as Cornell's 5 to 10, leave good grasps between two labels
+    along a bar failing the metric; 40, not 20: a ring's rim holds more, and with 20 the labels missed
+    rim grasps that the labeller's own rule accepts);
     ``work_area``: the side of the centred square that every object and its grasps stay inside
     (where the camera's crop looks); ``object_scale``: the range of object sizes."""
 
@@ -33,7 +35,8 @@ class SyntheticConfig:
     max_opening: float = 110.0
     jaw_size: tuple[float, float] = (18.0, 32.0)
     finger_margin: float = 6.0
-    max_grasps: int = 20
+    max_grasps: int = 40
+    label_tries: int = 120
     max_negatives: int = 4
     work_area: int = 300
     object_scale: tuple[float, float] = (0.7, 1.35)
@@ -53,6 +56,8 @@ class SyntheticConfig:
             raise ValueError("tables_per_family must be positive")
         if self.depth_format not in ("tiff", "pcd"):
             raise ValueError(f"depth_format must be 'tiff' or 'pcd', got {self.depth_format!r}")
+        if self.max_grasps < 1 or self.label_tries < 1:
+            raise ValueError("max_grasps and label_tries must be positive")
         if self.images < 1 or self.images_per_object < 1:
             raise ValueError("images and images_per_object must be positive")
         if self.first_image_id + self.images > 10_000:

@@ -38,7 +38,7 @@ def find_grasps(
     reach = config.max_opening
     positives: list[Grasp] = []
     negatives: list[Grasp] = []
-    for _ in range(6 * config.max_grasps):
+    for _ in range(config.label_tries):
         if len(positives) >= config.max_grasps:
             break
         part = usable[int(rng.integers(len(usable)))]
