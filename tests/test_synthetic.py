@@ -216,34 +216,33 @@ def test_bad_configs_are_refused(bad):
         SyntheticConfig(**bad)
 
 
+def scenes_of(shape: str, images: int = 70) -> list:
+    """The default generator's scenes of ``shape`` among its first ``images`` (at least five)."""
+    config = SyntheticConfig(images=images)
+    tables = make_tables(config)
+    indices = [i for i in range(config.images) if make_object(config, i % config.objects).shape == shape]
+    assert len(indices) >= 5
+    return [render_scene(config, index, tables) for index in indices]
+
+
 def test_every_part_of_an_object_gets_labels():
     # A handle's grip is as graspable as its round head; drawing labels over the whole object left
     # it unlabelled, so that a detector's good grasps on it scored as failures.
-    config = SyntheticConfig(images=70)
-    tables = make_tables(config)
-    handles = [i for i in range(config.images) if make_object(config, i % config.objects).shape == "handle"]
-    assert len(handles) >= 5
-    for index in handles:
-        scene = render_scene(config, index, tables)
+    for scene in scenes_of("handle"):
         head_diameter = max(g.w for g in scene.grasps)
-        assert any(g.w < 0.6 * head_diameter for g in scene.grasps), f"scene {index}: no grasp on the grip"
+        assert any(g.w < 0.6 * head_diameter for g in scene.grasps), f"image {scene.image_id}: no grasp on the grip"
 
 
 def test_a_rings_labels_go_all_round_its_rim():
     # A rim holds more good grasps than 20 labels could hold: with that cap, gaps of 60 degrees were
     # left where a detector's rim grasp, valid by the labeller's own rule, scored as a failure.
-    config = SyntheticConfig(images=70)
-    tables = make_tables(config)
-    rings = [i for i in range(config.images) if make_object(config, i % config.objects).shape == "ring"]
-    assert len(rings) >= 5
-    for index in rings:
-        scene = render_scene(config, index, tables)
+    for scene in scenes_of("ring"):
         ys, xs = np.nonzero(scene.mask)
         around = np.sort(
             np.degrees(np.arctan2([g.y - ys.mean() for g in scene.grasps], [g.x - xs.mean() for g in scene.grasps]))
         )
         gaps = np.diff(np.concatenate([around, around[:1] + 360]))
-        assert gaps.max() < 45, f"scene {index}: no label over {gaps.max():.0f} degrees of the rim"
+        assert gaps.max() < 45, f"image {scene.image_id}: no label over {gaps.max():.0f} degrees of the rim"
 
 
 def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(tmp_path):
