@@ -5,7 +5,7 @@ unless it is there): every object is new to the project's trained models and non
 object. Mask-GD's detector runs once on each of its non-training views, whitened with the true and
 with the segmenter's masks; then each setting of :class:`maskgd.models.opening.OpeningCheckConfig`
 re-scores those detections, and its top-1 accuracy is printed per part of the world, with the
-time the check takes a view.
+time the check takes a view; and the whole-image detector's top-1, which has no mask to check against.
 
     python benchmarks/bench_opening.py --project /tmp/run-a --world /tmp/world1
 """
@@ -42,6 +42,11 @@ def main() -> None:
     data = views_of(prepared, segmenter)
     results: dict = {"context": context(), "world": str(args.world), "seed": args.seed, "views": {}}
     results["views"] = {part: data["part"].count(part) for part in PARTS}
+    # The baseline beside them, which has no mask to check against.
+    whole = load_trained(GraspLitModule, models / "grasp_whole_image").model
+    right = image_successes(top1_predictions(whole, data["whole"], bins), data["truths"])
+    results["whole_image"] = {"all": f"{int(np.sum(right))}/{len(right)}", "accuracy": round(float(np.mean(right)), 4)}
+    print("whole_image", results["whole_image"], flush=True)
     for masks in ("true", "predicted"):
         memory = MemoisedDetector(module.model)  # the detector once a view; each setting re-scores
         for weight, margin, share in itertools.product(WEIGHTS, FINGER_MARGINS, JAW_SHARES):
