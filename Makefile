@@ -36,6 +36,7 @@ benchmarks: repro
 	python benchmarks/bench_synthetic.py
 	python benchmarks/bench_metric.py
 	python benchmarks/bench_augment.py
+	python benchmarks/bench_precision.py
 	python benchmarks/bench_inference.py
 	python benchmarks/bench_predict.py --serve
 	rm -rf $(BENCH_CLONE)

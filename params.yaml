@@ -81,13 +81,16 @@ augment:
     flip: false
 
 # Lightning's Trainer settings for both training stages: scale out with devices / strategy (ddp) /
-# num_nodes; on a GPU, accelerator: gpu and precision: bf16-mixed.
+# num_nodes; on a GPU, accelerator: gpu.
 trainer:
   accelerator: cpu
   devices: 1
   strategy: auto
   num_nodes: 1
-  precision: bf16-mixed   # bf16 autocast: 1.3x faster training on this CPU than 32-true
+  # auto: bf16 autocast where the machine runs bf16 natively (a CPU with AVX512-BF16 or AMX, most
+  # GPUs), float32 elsewhere, where emulated bf16 trains 2-3x slower (benchmarks/bench_precision.py).
+  # metrics/train_*.json say which a training used: the two give different weights.
+  precision: auto
 
 train_segmenter:
   model:

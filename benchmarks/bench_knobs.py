@@ -46,6 +46,7 @@ from maskgd.masks import mask_iou, whiten
 from maskgd.metrics import image_successes
 from maskgd.segment import predict_masks
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
+from maskgd.training.run import TrainerConfig
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
 from common import REPO, clone_env, context, right_by_shape
@@ -108,7 +109,7 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
         prepared, stage["batch_size"], 0, AppearanceConfig(**stage["appearance"]), stage["seed"], inputs
     )
     began = time.perf_counter()
-    trainer(stage["max_epochs"], params["trainer"]["precision"]).fit(module, data)
+    trainer(stage["max_epochs"], TrainerConfig(**params["trainer"]).on_this_machine().precision).fit(module, data)
     seconds = time.perf_counter() - began
     network = module.model.float().eval()
     families = read_image_families(project / "data/raw" / params["dataset"])
@@ -141,7 +142,7 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path, wo
     data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     began = time.perf_counter()
-    trainer(stage["max_epochs"], params["trainer"]["precision"]).fit(module, data)
+    trainer(stage["max_epochs"], TrainerConfig(**params["trainer"]).on_this_machine().precision).fit(module, data)
     seconds = time.perf_counter() - began
     detector = module.model.float().eval()
     figures: dict = {"fit_seconds": round(seconds, 1)}

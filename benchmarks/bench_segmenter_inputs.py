@@ -28,6 +28,7 @@ from maskgd.data.prepared import MaskChoice, prepare_part, read_index, read_view
 from maskgd.data.synthetic import SyntheticConfig, generate
 from maskgd.masks import mean_mask_iou
 from maskgd.segment import predict_masks
+from maskgd.training.run import TrainerConfig
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
 from common import REPO, context
@@ -74,7 +75,7 @@ def main() -> None:
             trainer = L.Trainer(
                 max_epochs=epochs,
                 accelerator="cpu",
-                precision=params["trainer"]["precision"],
+                precision=TrainerConfig(**params["trainer"]).on_this_machine().precision,
                 logger=False,
                 enable_checkpointing=False,
                 enable_progress_bar=False,

@@ -80,6 +80,7 @@ def main() -> None:
         "val_without_prediction": accuracy.without_prediction,
         "epochs": result.epochs,
         "train_seconds": round(result.seconds, 1),
+        "precision": result.precision,
         "resumed": result.resumed,
         "mlflow_run_id": result.run_id,
         "registered_version": version.version,

@@ -63,6 +63,7 @@ def main() -> None:
         "val_dice": round(float(dice.mean()), 4),
         "epochs": result.epochs,
         "train_seconds": round(result.seconds, 1),
+        "precision": result.precision,
         "resumed": result.resumed,
         "mlflow_run_id": result.run_id,
         "registered_version": version.version,

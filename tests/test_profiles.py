@@ -37,7 +37,7 @@ def with_profile(params: dict, profile: dict) -> dict:
 def test_a_profile_names_existing_parameters_and_its_configuration_instantiates(profile):
     params = with_profile(yaml.safe_load((REPO / "params.yaml").read_text()), yaml.safe_load(profile.read_text()))
     DatasetSource.from_params(params["datasets"][params["dataset"]])
-    TrainerConfig(**params["trainer"])
+    TrainerConfig(**params["trainer"]).on_this_machine()
     AugmentConfig(**params["augment"]["augmentation"])
     SegmenterConfig(**params["train_segmenter"]["model"])
     AppearanceConfig(**params["train_segmenter"]["appearance"])

@@ -16,7 +16,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import lightning as L
@@ -30,16 +30,36 @@ log = logging.getLogger(__name__)
 FINGERPRINT = "fingerprint.json"
 
 
+def native_bf16(accelerator: str) -> bool:
+    """Whether bf16 autocast runs natively on ``accelerator``: a CUDA GPU that supports it, or a CPU
+    with AVX512-BF16 or AMX. Other CPUs emulate it, and a training step runs 2-3x slower than in
+    float32 (benchmarks/bench_precision.py)."""
+    if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if accelerator not in ("cpu", "auto"):
+        return False
+    # PyTorch's own CPU probes (private, so an absent one counts as no support).
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(getattr(torch.cpu, probe, lambda: False)() for probe in probes)
+
+
 @dataclass(frozen=True)
 class TrainerConfig:
     """Passed straight to ``lightning.Trainer``: scale out with ``devices``, ``strategy`` (``ddp``)
-    and ``num_nodes``; ``precision`` (``bf16-mixed`` on a GPU)."""
+    and ``num_nodes``. ``precision``: Lightning's (``32-true``, ``bf16-mixed``, ...) or ``auto``,
+    bf16 autocast where the machine runs it natively and float32 elsewhere (:meth:`on_this_machine`)."""
 
     accelerator: str = "cpu"
     devices: int | str = 1
     strategy: str = "auto"
     num_nodes: int = 1
     precision: str = "32-true"
+
+    def on_this_machine(self) -> TrainerConfig:
+        """This configuration with ``precision: auto`` made concrete for this machine."""
+        if self.precision != "auto":
+            return self
+        return replace(self, precision="bf16-mixed" if native_bf16(self.accelerator) else "32-true")
 
 
 @dataclass(frozen=True)
@@ -52,6 +72,7 @@ class FitResult:
     resumed: bool
     seconds: float
     epochs: int
+    precision: str
     is_global_zero: bool = True
 
 
@@ -187,6 +208,9 @@ def fit(
     new run); without it nothing is logged. ``callbacks`` join the checkpointing ones.
     """
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    trainer_config = trainer_config.on_this_machine()
+    # A run resumes only in the precision it began in: ``auto`` may resolve otherwise on another machine.
+    settings = settings | {"precision": trainer_config.precision}
     print_ = fingerprint(settings)
     # Under DDP the launcher starts this script again for the other ranks (after rank 0 got here):
     # they read the same resume state, and only rank 0 creates the MLflow run and writes the folder.
@@ -194,6 +218,8 @@ def fit(
     resume_from, run_id = _resume_state(checkpoint_dir, print_, clear_stale=rank_zero)
     logger = make_logger(run_id) if make_logger is not None else None
     run_id = logger.run_id if logger is not None else None
+    if logger is not None:
+        logger.log_hyperparams({"trainer_precision": trainer_config.precision})
     if rank_zero:
         (checkpoint_dir / FINGERPRINT).write_text(
             json.dumps({"fingerprint": print_, "run_id": run_id, "settings": settings}, indent=2, default=str) + "\n"
@@ -217,5 +243,6 @@ def fit(
         resumed=resume_from is not None,
         seconds=time.perf_counter() - start,
         epochs=trainer.current_epoch,
+        precision=trainer_config.precision,
         is_global_zero=trainer.is_global_zero,
     )

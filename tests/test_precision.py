@@ -1,0 +1,68 @@
+"""`trainer.precision: auto`: bf16 autocast only where the machine runs it natively, and recorded."""
+
+import json
+
+import pytest
+import torch
+
+from maskgd.training.run import FINGERPRINT, TrainerConfig, fit, native_bf16
+from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
+
+TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16]}
+
+
+def cpu_with(monkeypatch, avx512_bf16: bool, amx: bool) -> None:
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx, raising=False)
+
+
+@pytest.mark.parametrize(
+    ("avx512_bf16", "amx", "picked"),
+    [(True, False, "bf16-mixed"), (False, True, "bf16-mixed"), (False, False, "32-true")],
+)
+def test_auto_picks_bf16_only_on_a_cpu_that_runs_it_natively(monkeypatch, avx512_bf16, amx, picked):
+    cpu_with(monkeypatch, avx512_bf16, amx)
+    assert TrainerConfig(precision="auto").on_this_machine() == TrainerConfig(precision=picked)
+
+
+def test_a_cpu_without_the_probes_counts_as_without_native_bf16(monkeypatch):
+    monkeypatch.delattr(torch.cpu, "_is_avx512_bf16_supported", raising=False)
+    monkeypatch.delattr(torch.cpu, "_is_amx_tile_supported", raising=False)
+    assert not native_bf16("cpu")
+
+
+@pytest.mark.parametrize("gpu_bf16", [True, False])
+def test_auto_on_a_gpu_asks_the_gpu(monkeypatch, gpu_bf16):
+    cpu_with(monkeypatch, avx512_bf16=not gpu_bf16, amx=False)  # the CPU must not decide for the GPU
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *args, **kwargs: gpu_bf16)
+    for accelerator in ("gpu", "cuda", "auto"):
+        assert native_bf16(accelerator) is gpu_bf16
+    assert not native_bf16("mps")
+
+
+def test_an_explicit_precision_is_kept(monkeypatch):
+    cpu_with(monkeypatch, avx512_bf16=False, amx=False)
+    assert TrainerConfig(precision="bf16-mixed").on_this_machine().precision == "bf16-mixed"
+
+
+def test_a_training_records_its_precision_and_resumes_only_in_it(prepared_root, tmp_path, monkeypatch):
+    cpu_with(monkeypatch, avx512_bf16=False, amx=False)
+    checkpoints = tmp_path / "checkpoints"
+
+    def train(precision: str):
+        return fit(
+            SegmenterLitModule(model=TINY),
+            SegmentationDataModule(prepared_root, batch_size=6),
+            checkpoints,
+            settings={"model": TINY},
+            trainer_config=TrainerConfig(precision=precision),
+            max_epochs=1,
+            monitor="val/iou",
+        )
+
+    first = train("auto")
+    assert first.precision == "32-true"
+    assert json.loads((checkpoints / FINGERPRINT).read_text())["settings"]["precision"] == "32-true"
+    assert train("32-true").resumed  # what auto resolved to is the same run
+    assert not train("bf16-mixed").resumed
