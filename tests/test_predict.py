@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -211,6 +212,30 @@ def test_a_bundle_keeps_its_turns_and_opening_check(bundle, tmp_path):
     del settings["turns"], settings["opening_check"]  # a bundle from before both: one look, no check
     (saved / BUNDLE).write_text(json.dumps(settings))
     assert Pipeline.load(saved).turns == 1 and Pipeline.load(saved).opening.weight == 0
+
+
+@pytest.mark.parametrize(
+    ("change", "complaint"),
+    [
+        ({"opening_check": {"weight": -1.0}}, "weight and finger_margin must be >= 0"),
+        ({"opening_check": {"width": 3}}, "width"),
+        ({"view": None}, "view"),
+        ({"angle_bins": None}, "angle_bins"),
+    ],
+    ids=["bad-value", "unknown-key", "missing-view", "missing-bins"],
+)
+def test_a_bundle_with_broken_settings_is_refused_naming_its_file(bundle, tmp_path, change, complaint):
+    broken = tmp_path / "broken"
+    shutil.copytree(bundle, broken)
+    settings = json.loads((broken / BUNDLE).read_text())
+    for key, value in change.items():
+        if value is None:
+            del settings[key]
+        else:
+            settings[key] = value
+    (broken / BUNDLE).write_text(json.dumps(settings))
+    with pytest.raises(PipelineError, match=f"{broken / BUNDLE}: not the settings of a pipeline .*{complaint}"):
+        Pipeline.load(broken)
 
 
 def one_step_checkpoint(module: L.LightningModule, batch, path: Path) -> Path:

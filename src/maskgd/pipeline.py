@@ -221,11 +221,14 @@ class Pipeline:
             detector = torch.load(bundle_dir / "detector.pt", map_location="cpu", weights_only=False)
         except (OSError, ValueError, RuntimeError, EOFError) as error:
             raise PipelineError(f"{bundle_dir}: not a readable pipeline bundle ({error})") from error
-        view = ViewConfig.from_dict(settings["view"])
-        # Bundles from before the quarter turns looked once, and from before the opening check had none.
-        turns = settings.get("turns", 1)
-        opening = OpeningCheckConfig(**settings.get("opening_check", {}))
-        return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"], turns, opening)
+        try:
+            view = ViewConfig.from_dict(settings["view"])
+            # Bundles from before the quarter turns looked once, and from before the opening check had none.
+            turns = settings.get("turns", 1)
+            opening = OpeningCheckConfig(**settings.get("opening_check", {}))
+            return cls(segmenter, detector, view, settings["angle_bins"], settings["min_object_area"], turns, opening)
+        except (KeyError, TypeError, ValueError) as error:
+            raise PipelineError(f"{bundle_dir / BUNDLE}: not the settings of a pipeline ({error!r})") from error
 
     # Prediction.
 
