@@ -94,7 +94,9 @@ def remade_views(project: Path, params: dict, augmentation: dict, scratch: Path)
     return scratch
 
 
-def trainer(max_epochs: int, precision: str) -> L.Trainer:
+def trainer(max_epochs: int, settings: dict) -> L.Trainer:
+    """Lightning's Trainer on one CPU, in the precision the stages' ``trainer`` settings give here."""
+    precision = TrainerConfig(**settings).on_this_machine().precision
     return L.Trainer(
         accelerator="cpu", devices=1, precision=precision, max_epochs=max_epochs, logger=False,
         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
@@ -109,7 +111,7 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
         prepared, stage["batch_size"], 0, AppearanceConfig(**stage["appearance"]), stage["seed"], inputs
     )
     began = time.perf_counter()
-    trainer(stage["max_epochs"], TrainerConfig(**params["trainer"]).on_this_machine().precision).fit(module, data)
+    trainer(stage["max_epochs"], params["trainer"]).fit(module, data)
     seconds = time.perf_counter() - began
     network = module.model.float().eval()
     families = read_image_families(project / "data/raw" / params["dataset"])
@@ -142,7 +144,7 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path, wo
     data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     began = time.perf_counter()
-    trainer(stage["max_epochs"], TrainerConfig(**params["trainer"]).on_this_machine().precision).fit(module, data)
+    trainer(stage["max_epochs"], params["trainer"]).fit(module, data)
     seconds = time.perf_counter() - began
     detector = module.model.float().eval()
     figures: dict = {"fit_seconds": round(seconds, 1)}
