@@ -30,6 +30,7 @@ from maskgd.evaluation import (
     ranked_examples,
     render_report,
     score_methods,
+    scores_by_family,
     summarise,
     target_successes,
     threshold_sweeps,
@@ -128,12 +129,13 @@ def main() -> None:
     pooled: dict[str, list] = {}
     pooled_truths: list = []
     ious, examples, sweeps, confusion = [], {}, {}, []
-    families = {}
+    # Each test image's table family (synthetic data; None where unknown), for the per-family blocks.
+    families: dict[str, str] = {}
+    pooled_families: list[str | None] = []
     if (Path("data/raw") / name / "synthetic.json").exists():
         families = read_image_families(Path("data/raw") / name)
         synthetic = params["datasets"][name]["synthetic"]
         metrics["training_families"] = list(synthetic["backgrounds"])
-    ious_by_family: dict[str, list[float]] = {}
     parts = [p for p in ("image_wise", "object_wise") if (prepared / f"test_{p}" / "index.json").exists()]
     for kind in parts:
         data = load_part(prepared, segmented, f"test_{kind}")
@@ -151,9 +153,7 @@ def main() -> None:
         pooled_truths += data["truths"]
         part_ious = [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
         ious += part_ious
-        for record, iou in zip(data["records"], part_ious, strict=True):
-            if record.sample_id in families:
-                ious_by_family.setdefault(families[record.sample_id], []).append(iou)
+        pooled_families += [families.get(r.sample_id) for r in data["records"]]
         sweeps[kind] = {key: threshold_sweeps(predictions[key], data["truths"]) for key in ("maskgd", "whole_image")}
         confusion += angle_confusion(predictions["maskgd"], data["truths"], bins)
         best, worst = ranked_examples(predictions["maskgd"], data["truths"], stage["overlays"])
@@ -167,17 +167,23 @@ def main() -> None:
                 )
                 examples[f"{kind}_{label}_{rank}_{data['records'][i].key}.png"] = picture
     metrics["segmentation_iou"] = round(float(np.mean(ious)), 4)
-    if ious_by_family:
-        metrics["segmentation_iou_by_family"] = {
-            f: round(float(np.mean(v)), 4) for f, v in sorted(ious_by_family.items())
-        }
     metrics["pooled_test"] = score_methods(pooled, pooled_truths, seed)
+    if families:
+        metrics["pooled_test_by_family"] = scores_by_family(pooled_families, pooled, pooled_truths, ious, seed)
 
     if (prepared / "background_shift" / "index.json").exists():
         data = load_part(prepared, segmented, "background_shift")
-        metrics["background_shift"] = score_methods(predict_all(data), data["truths"], seed)
+        predictions = predict_all(data)
+        metrics["background_shift"] = score_methods(predictions, data["truths"], seed)
         metrics["background_shift"]["family"] = split_params["background_shift"]
-        metrics["segmentation_iou_background_shift"] = mean_mask_iou(data["predicted_masks"], data["true_masks"])
+        shift_ious = [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+        metrics["segmentation_iou_background_shift"] = round(float(np.mean(shift_ious)), 4)
+        if families:
+            # The same scenes, grouped by the family they were drawn on before the shift: like with like.
+            original = [families.get(r.sample_id) for r in data["records"]]
+            metrics["background_shift_by_family"] = scores_by_family(
+                original, predictions, data["truths"], shift_ious, seed
+            )
 
     # Zero-shot on real frames: nothing trained on them; skipped, with the reason, where they are absent.
     frames = stage["real_frames"]

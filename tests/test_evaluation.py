@@ -16,6 +16,7 @@ from maskgd.evaluation import (
     MemoisedDetector,
     angle_confusion,
     score_methods,
+    scores_by_family,
     summarise,
     target_successes,
     threshold_sweeps,
@@ -40,6 +41,23 @@ def test_perfect_predictions_score_one_and_shifted_ones_zero():
     assert block["ci95"]["perfect"] == [1.0, 1.0] and block["ci95"]["moved"] == [0.0, 0.0]
     assert block["strict"]["angle15"]["perfect"] == block["strict"]["jaccard40"]["perfect"] == 1.0
     assert block["images"] == len(TRUTHS)
+
+
+def test_scores_by_family_take_a_test_apart_and_skip_images_of_no_known_family():
+    perfect = [truths[0] for truths in TRUTHS]
+    moved = [shifted(t[0], dx=40) for t in TRUTHS]
+    # The first three images are plain, the next four wood, the last of no known family.
+    families = ["plain"] * 3 + ["wood"] * 4 + [None]
+    mixed = perfect[:3] + moved[3:]
+    ious = [0.9, 0.9, 0.9, 0.5, 0.5, 0.7, 0.7, 0.0]
+    blocks = scores_by_family(families, {"mixed": mixed, "perfect": perfect}, TRUTHS, ious)
+    assert list(blocks) == ["plain", "wood"]
+    assert blocks["plain"]["mixed"] == 1.0 and blocks["wood"]["mixed"] == 0.0 and blocks["wood"]["perfect"] == 1.0
+    assert (blocks["plain"]["images"], blocks["wood"]["images"]) == (3, 4)
+    assert blocks["plain"]["segmentation_iou"] == 0.9 and blocks["wood"]["segmentation_iou"] == 0.6
+    assert blocks["wood"]["ci95"]["mixed"] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="7 families"):
+        scores_by_family(families[:7], {"mixed": mixed}, TRUTHS, ious)
 
 
 def test_stricter_readings_fail_what_the_standard_metric_lets_pass():

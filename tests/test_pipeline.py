@@ -95,7 +95,17 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert set(multi) == {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets"}
     assert multi["targets"] >= 4
     assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
-    assert set(metrics["segmentation_iou_by_family"]) <= set(metrics["training_families"])
+    # Taken apart by table family, the pooled test and the shifted scenes add up to the whole.
+    for whole, by_family in (
+        ("pooled_test", "pooled_test_by_family"),
+        ("background_shift", "background_shift_by_family"),
+    ):
+        blocks = metrics[by_family]
+        assert set(blocks) <= set(metrics["training_families"])
+        assert sum(b["images"] for b in blocks.values()) == metrics[whole]["images"]
+        right = sum(b["maskgd"] * b["images"] for b in blocks.values())
+        # Up to rounding, well under one image.
+        assert right == pytest.approx(metrics[whole]["maskgd"] * metrics[whole]["images"], abs=0.05)
     real = metrics["real_frames"]
     if JACQUARD_SAMPLES.exists():  # zero-shot: every real frame, each method's row, the mask's IoU
         assert real["images"] == 28 and set(real) >= methods | {"segmentation_iou", "ci95"}

@@ -90,7 +90,19 @@ def test_report_renders_like_the_paper_tables():
         "latency_ms": {"segment": 15.0, "detect": 65.0},
         "detection": {"turns": 1, "opening_check": {"weight": 0.2, "finger_margin": 3, "jaw_share": 0.5}},
     }
+    metrics["pooled_test_by_family"] = {
+        "clutter": {"images": 30, "segmentation_iou": 0.932, "maskgd": 0.9, "whole_image": 0.2, "ci95": {}},
+    }
+    metrics["background_shift"]["family"] = "stone"
+    metrics["background_shift_by_family"] = {
+        "clutter": {"images": 30, "segmentation_iou": 0.95, "maskgd": 0.95, "whole_image": 0.7, "ci95": {}},
+    }
     report = render_report(metrics, "synthetic", "rgb")
+    # Taken apart by family: the same scenes on their own tables and on the held-out ones.
+    assert "| family (images) | method | own tables | on `stone` | drop |" in report
+    assert "| clutter (30) | segmentation IoU | 0.932 | 0.950 | -0.018 |" in report
+    assert "| | ours: whole-image detector | 20.0 | 70.0 | -50.0 |" in report
+    assert "| | ours: Mask-GD with true masks (upper bound) | - | - | - |" in report
     assert "Both detectors: one look a view; Mask-GD's grasps re-scored by the opening check" in report
     assert "| **ours: Mask-GD (predicted masks)** | 95.0 (90.0-98.0) | 95.0 (90.0-98.0) | 12.5 (CPU) |" in report
     assert "| baseline: principal-axis heuristic (true masks) | 45.0 (40.0-48.0) | 45.0 (40.0-48.0) | - |" in report

@@ -78,6 +78,32 @@ def score_methods(
     return block
 
 
+def scores_by_family(
+    families: Sequence[str | None],
+    predictions: dict[str, Sequence[Grasp | None]],
+    truths: Sequence[Sequence[Grasp]],
+    ious: Sequence[float],
+    seed: int = 0,
+) -> dict[str, dict]:
+    """A test taken apart by table family (``families``: each image's, None where unknown): per
+    family its images, the segmenter's mean IoU (``ious``: each image's) and each method's accuracy
+    with its interval over images, as :func:`summarise` gives them."""
+    if not len(families) == len(truths) == len(ious):
+        raise ValueError(f"{len(families)} families and {len(ious)} IoUs for {len(truths)} images")
+    blocks = {}
+    for family in sorted({f for f in families if f is not None}):
+        chosen = [i for i, f in enumerate(families) if f == family]
+        successes = {
+            method: image_successes([p[i] for i in chosen], [truths[i] for i in chosen])
+            for method, p in predictions.items()
+        }
+        blocks[family] = summarise(successes, seed) | {
+            "images": len(chosen),
+            "segmentation_iou": round(float(np.mean([ious[i] for i in chosen])), 4),
+        }
+    return blocks
+
+
 class MemoisedDetector(torch.nn.Module):
     """A detector in eval mode that answers an image it has seen before from memory: in the
     multi-object test the whole-image detector, which whitens nothing, sees each scene once for
@@ -278,6 +304,38 @@ def _ranking_note(detection: dict | None) -> list[str]:
     return ["", f"Both detectors: {looks} a view; {checked}"]
 
 
+# The rows of the per-family breakdown: the methods a change of table can move.
+FAMILY_METHODS = METHODS[:3]
+
+
+def _family_lines(metrics: dict) -> list[str]:
+    """Table III taken apart by table family: each family's test scenes on their own tables and the same
+    scenes on the held-out family, per method, and the segmenter's IoU on both."""
+    before = metrics.get("pooled_test_by_family")
+    if not before:
+        return []
+    after = metrics.get("background_shift_by_family", {})
+    shifted = metrics.get("background_shift", {}).get("family")
+    lines = [
+        "By table family: the test scenes drawn on each training family, on their own tables"
+        + (f" and the same scenes on `{shifted}` (drop: the difference)." if after else "."),
+        "",
+        f"| family (images) | method | own tables | {f'on `{shifted}`' if after else '-'} | drop |",
+        "|---|---|---|---|---|",
+    ]
+    for family, block in before.items():
+        moved = after.get(family, {})
+        own_iou, new_iou = block["segmentation_iou"], moved.get("segmentation_iou")
+        lines.append(
+            f"| {family} ({block['images']}) | segmentation IoU | {own_iou:.3f} | "
+            + ("- | - |" if new_iou is None else f"{new_iou:.3f} | {own_iou - new_iou:.3f} |")
+        )
+        for key, label in FAMILY_METHODS:
+            drop = f"{100 * (block[key] - moved[key]):.1f}" if key in moved else "-"
+            lines.append(f"| | {label} | {_with_interval(block, key)} | {_with_interval(moved, key)} | {drop} |")
+    return [*lines, ""]
+
+
 def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
     """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours and
     every accuracy of ours with its bootstrap 95% interval."""
@@ -373,19 +431,7 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         ),
         "",
     ]
-    if "segmentation_iou_by_family" in metrics:
-        by_family = metrics["segmentation_iou_by_family"]
-        lines += [
-            "Segmentation IoU by table family (test views; `held out`: the background-shift views):",
-            "",
-            "| family | IoU |",
-            "|---|---|",
-            *(f"| {family} | {iou:.3f} |" for family, iou in by_family.items()),
-        ]
-        if "segmentation_iou_background_shift" in metrics:
-            family = shift.get("family", "?") if shift else "?"
-            lines.append(f"| {family} (held out) | {metrics['segmentation_iou_background_shift']:.3f} |")
-        lines.append("")
+    lines += _family_lines(metrics)
     real = metrics.get("real_frames")
     if real and "skipped" in real:
         lines += [f"Real frames: skipped ({real['skipped']}).", ""]
