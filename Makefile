@@ -29,7 +29,8 @@ test: setup
 # bench_repro.py times the whole default pipeline in a fresh clone of the current commit and keeps that clone
 # for bench_turns.py, which scores its models' test-time proposals and quarter-turn looks on a world of
 # another synthetic seed (about 12 minutes), bench_opening.py, the opening check's settings on that
-# world (about 3 minutes), bench_finetune.py, which fine-tunes its champions on the
+# world (about 3 minutes), bench_real_frames.py, where and why its models miss on the real frames
+# (under a minute), bench_finetune.py, which fine-tunes its champions on the
 # Jacquard samples against training from scratch (about 14 minutes), and bench_seeds.py, which trains and
 # evaluates it again with training seeds 1 and 2 (about 25 minutes).
 benchmarks: repro
@@ -44,6 +45,7 @@ benchmarks: repro
 	rm -rf $(BENCH_CLONE)-world1
 	python benchmarks/bench_turns.py --project $(BENCH_CLONE) --world $(BENCH_CLONE)-world1
 	python benchmarks/bench_opening.py --project $(BENCH_CLONE) --world $(BENCH_CLONE)-world1
+	python benchmarks/bench_real_frames.py $(BENCH_CLONE)
 	python benchmarks/bench_finetune.py $(BENCH_CLONE)
 	python benchmarks/bench_seeds.py --clone $(BENCH_CLONE)
 	rm -rf $(BENCH_CLONE) $(BENCH_CLONE)-world1

@@ -11,21 +11,21 @@ the same rows on real frames (``evaluate.real_frames``) that no stage trained on
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import mlflow
 import numpy as np
 
-from maskgd.augment import make_view
 from maskgd.baselines import principal_axis_grasp
-from maskgd.data import DatasetError, read_dataset
+from maskgd.data import DatasetError
 from maskgd.data.images import read_depth, read_mask, read_rgb, write_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import read_image_families
 from maskgd.evaluation import (
     MemoisedDetector,
     angle_confusion,
+    load_real_frames,
     measure_latency,
     ranked_examples,
     render_report,
@@ -42,7 +42,6 @@ from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.overlays import draw_grasps, mask_overlay
 from maskgd.pipeline import Pipeline, WholeView
 from maskgd.registry import record_and_promote
-from maskgd.segment import predict_masks
 from maskgd.serving import log_pipeline_model
 from maskgd.tracking import (
     GRASP,
@@ -75,26 +74,6 @@ def load_part(prepared: Path, segmented: Path, part: str) -> dict:
         "whitened": [read_rgb(segmented / part / "images" / f"{r.key}.png") for r in records],
         "true_masks": masks,
         "predicted_masks": [read_mask(segmented / part / "masks" / f"{r.key}.png") for r in records],
-    }
-
-
-def load_real_frames(frames: dict, view, segmenter) -> dict:
-    """Real frames as a test part: each frame framed by ``frames["crop"]`` (the side of the square
-    that shows what the training crop showed), its true mask and grasps carried into the view, the
-    segmenter's mask predicted here."""
-    dataset = read_dataset(Path(frames["path"]).expanduser(), frames["format"])
-    framing = replace(view, crop=frames["crop"])
-    samples = [s for s in dataset if s.mask is not None]
-    views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in samples]
-    predicted = predict_masks(segmenter, [v.image for v in views], [v.depth for v in views])
-    return {
-        "truths": [v.grasps for v in views],
-        "images": [v.image for v in views],
-        "true_whitened": [whiten(v.image, v.mask) for v in views],
-        "whitened": [whiten(v.image, mask) for v, mask in zip(views, predicted, strict=True)],
-        "true_masks": [v.mask for v in views],
-        "predicted_masks": predicted,
-        "object_ids": [s.object_id for s in samples],
     }
 
 
@@ -189,7 +168,8 @@ def main() -> None:
     frames = stage["real_frames"]
     if frames and frames.get("path"):
         try:
-            data = load_real_frames(frames, deployable.view, segmenter)
+            source = Path(frames["path"]).expanduser()
+            data = load_real_frames(source, frames["format"], frames["crop"], deployable.view, segmenter)
         except (DatasetError, FileNotFoundError, ValueError) as error:
             metrics["real_frames"] = {"skipped": f"{frames['path']}: {error}"}
         else:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -17,6 +17,8 @@ import cv2
 import numpy as np
 import torch
 
+from maskgd.augment import ViewConfig, make_view
+from maskgd.data import read_dataset
 from maskgd.data.cornell import read_cornell
 from maskgd.data.images import to_tensor
 from maskgd.data.synthetic import read_scene_objects
@@ -76,6 +78,29 @@ def score_methods(
     }
     block["images"] = len(truths)
     return block
+
+
+def load_real_frames(
+    path: Path, dataset_format: str, crop: int | None, view: ViewConfig, segmenter: Segmenter
+) -> dict[str, list]:
+    """Real frames (a dataset at ``path`` with true masks) as a test part: each frame framed by its
+    centred ``crop`` square (the side that shows what the training crop showed), its true mask and
+    grasps carried into the view, the segmenter's mask predicted here."""
+    dataset = read_dataset(path, dataset_format)
+    framing = replace(view, crop=crop)
+    samples = [s for s in dataset if s.mask is not None]
+    views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in samples]
+    predicted = predict_masks(segmenter, [v.image for v in views], [v.depth for v in views])
+    return {
+        "truths": [v.grasps for v in views],
+        "images": [v.image for v in views],
+        "true_whitened": [whiten(v.image, v.mask) for v in views],
+        "whitened": [whiten(v.image, mask) for v, mask in zip(views, predicted, strict=True)],
+        "true_masks": [v.mask for v in views],
+        "predicted_masks": predicted,
+        "object_ids": [s.object_id for s in samples],
+        "sample_ids": [s.sample_id for s in samples],
+    }
 
 
 def scores_by_family(

@@ -1,0 +1,113 @@
+"""Where the methods miss on the real frames of the zero-shot check (``evaluate.real_frames``), and why.
+
+For a project whose default `dvc repro` has run (a `bench_repro.py --keep DIR` clone), the frames are
+read and framed as its evaluate stage reads them, and each method's top-1 is put beside the frame's
+labelled grasps: Mask-GD with the segmenter's and with the true masks (the opening check as the stage
+sets it), the whole-image detector and the principal-axis heuristic. A miss is put down to one cause:
+`no grasp`; `angle` (the labelled grasps that overlap the top-1 by more than the Jaccard threshold are
+all beyond the angle, or none is within it); or `overlap` (those within the angle overlap it too little),
+for which the top-1's opening and jaw are printed beside those of the labelled grasp within the angle
+that overlaps it most, and the frame's median labelled opening and jaw (view pixels).
+
+    python benchmarks/bench_real_frames.py DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from maskgd.baselines import principal_axis_grasp
+from maskgd.evaluation import load_real_frames, top1_predictions
+from maskgd.grasp import Grasp, angle_difference, as_array
+from maskgd.metrics import MAX_ANGLE, MIN_JACCARD, jaccard_matrix
+from maskgd.models.opening import OpeningCheckConfig
+from maskgd.models.turns import QuarterTurnEnsemble
+from maskgd.pipeline import Pipeline
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
+
+from common import context
+
+
+def diagnose(prediction: Grasp | None, truths: list[Grasp]) -> dict:
+    """Whether ``prediction`` matches a truth under the rectangle metric, and if not, why."""
+    if prediction is None:
+        return {"hit": False, "cause": "no grasp"}
+    array = as_array(truths)
+    overlap = jaccard_matrix([prediction], truths)[0]
+    close = angle_difference(prediction.theta, array[:, 2]) < MAX_ANGLE
+    if (overlap[close] > MIN_JACCARD).any():
+        return {"hit": True}
+    # On the right spot at the wrong angle, or no labelled grasp near its angle at all: the angle.
+    row = {"hit": False, "cause": "overlap" if close.any() and not (overlap > MIN_JACCARD).any() else "angle"}
+    if row["cause"] == "overlap":
+        nearest = int(np.flatnonzero(close)[np.argmax(overlap[close])])
+        row |= {
+            "jaccard": round(float(overlap[nearest]), 3),
+            "opening": [round(prediction.w, 1), round(float(array[nearest, 3]), 1)],
+            "jaw": [round(prediction.h, 1), round(float(array[nearest, 4]), 1)],
+        }
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("project", type=Path, help="a project whose default dvc repro has run")
+    project = parser.parse_args().project.resolve()
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
+    frames = stage["real_frames"]
+    models = project / "models"
+    opening = OpeningCheckConfig(**stage["opening_check"])
+    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=stage["turns"], opening=opening)
+    whole = QuarterTurnEnsemble(load_trained(GraspLitModule, models / "grasp_whole_image").model, stage["turns"], bins)
+    # A relative path is the evaluate stage's, which runs in the project.
+    source = (project / Path(frames["path"]).expanduser()).resolve()
+    data = load_real_frames(source, frames["format"], frames["crop"], pipeline.view, pipeline.segmenter)
+    predictions = {
+        "maskgd": top1_predictions(pipeline.detect, data["whitened"], bins),
+        "maskgd_gt_mask": top1_predictions(pipeline.detect, data["true_whitened"], bins),
+        "whole_image": top1_predictions(whole, data["images"], bins),
+        "heuristic_gt_mask": [principal_axis_grasp(m, **stage["heuristic"]) for m in data["true_masks"]],
+    }
+    rows = []
+    for i, truths in enumerate(data["truths"]):
+        array = as_array(truths)
+        rows.append(
+            {
+                "frame": data["sample_ids"][i],
+                "object": data["object_ids"][i],
+                "labelled_grasps": len(truths),
+                "median_opening_jaw": [round(float(np.median(array[:, k])), 1) for k in (3, 4)],
+                **{method: diagnose(p[i], truths) for method, p in predictions.items()},
+            }
+        )
+    summary = {
+        method: {
+            "hits": sum(row[method]["hit"] for row in rows),
+            "misses_by_cause": dict(Counter(row[method]["cause"] for row in rows if not row[method]["hit"])),
+            "misses_by_object": dict(Counter(row["object"] for row in rows if not row[method]["hit"])),
+        }
+        for method in predictions
+    }
+    report = {
+        "benchmark": "real-frame misses, zero-shot",
+        **context(),
+        "project": str(project),
+        "frames": str(source),
+        "crop": frames["crop"],
+        "view_size": pipeline.view.size,
+        "summary": summary,
+        "per_frame": rows,
+    }
+    print(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
