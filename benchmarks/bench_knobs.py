@@ -28,21 +28,20 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
 import numpy as np
 import yaml
 
-from maskgd.augment import AppearanceConfig, make_view
-from maskgd.data import read_dataset
+from maskgd.augment import AppearanceConfig
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index, read_view, read_view_config
 from maskgd.data.synthetic import SyntheticConfig, read_image_families
 from maskgd.data.synthetic.objects import make_object
-from maskgd.evaluation import top1_predictions
-from maskgd.masks import mask_iou, whiten
+from maskgd.evaluation import load_real_frames, top1_predictions
+from maskgd.masks import mask_iou, mean_mask_iou, whiten
 from maskgd.metrics import image_successes
 from maskgd.segment import predict_masks
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
@@ -129,12 +128,9 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
     figures["test_by_family"] = {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())}
     frames = params["evaluate"]["real_frames"]
     if frames and frames.get("path"):
-        dataset = read_dataset((project / frames["path"]).resolve(), frames["format"])
-        framing = replace(read_view_config(prepared), crop=frames["crop"])
-        views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in dataset if s.mask is not None]
-        masks = predict_masks(network, [v.image for v in views], [v.depth for v in views])
-        ious = [mask_iou(mask, view.mask) for mask, view in zip(masks, views, strict=True)]
-        figures["real_frames"] = round(float(np.mean(ious)), 4)
+        source = (project / frames["path"]).resolve()
+        data = load_real_frames(source, frames["format"], frames["crop"], read_view_config(prepared), network)
+        figures["real_frames"] = mean_mask_iou(data["predicted_masks"], data["true_masks"])
     return figures
 
 
