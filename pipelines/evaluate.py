@@ -4,8 +4,9 @@ Rows: Mask-GD with the segmenter's masks, Mask-GD with the true masks (the upper
 whole-image detector, and the principal-axis heuristic on the predicted and on the true masks; on the
 image-wise and object-wise tests, pooled, and on the background-shift set; each with its bootstrap
 interval and stricter readings of the metric. Multi-object scenes compare Mask-GD with the
-whole-image detector told the target too. The segmenter's IoU is given per table family, and, zero-shot,
-the same rows on real frames (``evaluate.real_frames``) that no stage trained on.
+whole-image detector told the target too. The pooled test and the background shift are also taken apart
+by table family (the same scenes on their own tables and on the held-out one, with the segmenter's IoU),
+and, zero-shot, the same rows are scored on real frames (``evaluate.real_frames``) that no stage trained on.
 """
 
 from __future__ import annotations

@@ -329,8 +329,9 @@ def _ranking_note(detection: dict | None) -> list[str]:
     return ["", f"Both detectors: {looks} a view; {checked}"]
 
 
-# The rows of the per-family breakdown: the methods a change of table can move.
-FAMILY_METHODS = METHODS[:3]
+# The rows of the per-family breakdown: the methods a change of table can move (the heuristic on
+# true masks cannot; on predicted masks it follows the segmenter's IoU, which is there).
+FAMILY_METHODS = tuple((key, label) for key, label in METHODS if key in {"maskgd", "maskgd_gt_mask", "whole_image"})
 
 
 def _family_lines(metrics: dict) -> list[str]:
