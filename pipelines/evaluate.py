@@ -78,6 +78,11 @@ def load_part(prepared: Path, segmented: Path, part: str) -> dict:
     }
 
 
+def view_ious(data: dict) -> list[float]:
+    """Each view's IoU of the segmenter's mask with the true one."""
+    return [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+
+
 def main() -> None:
     params = load_params()
     name, _ = dataset_params(params)
@@ -131,7 +136,7 @@ def main() -> None:
         for key, values in predictions.items():
             pooled.setdefault(key, []).extend(values)
         pooled_truths += data["truths"]
-        part_ious = [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+        part_ious = view_ious(data)
         ious += part_ious
         pooled_families += [families.get(r.sample_id) for r in data["records"]]
         sweeps[kind] = {key: threshold_sweeps(predictions[key], data["truths"]) for key in ("maskgd", "whole_image")}
@@ -156,7 +161,7 @@ def main() -> None:
         predictions = predict_all(data)
         metrics["background_shift"] = score_methods(predictions, data["truths"], seed)
         metrics["background_shift"]["family"] = split_params["background_shift"]
-        shift_ious = [mask_iou(a, b) for a, b in zip(data["predicted_masks"], data["true_masks"], strict=True)]
+        shift_ious = view_ious(data)
         metrics["segmentation_iou_background_shift"] = round(float(np.mean(shift_ious)), 4)
         if families:
             # The same scenes, grouped by the family they were drawn on before the shift: like with like.
