@@ -197,7 +197,7 @@ def read_cornell(root: Path, strict: bool = False) -> GraspDataset:
     mapping_files = sorted(root.rglob("backgroundMapping.txt"))
     background_of = read_background_mapping(mapping_files[0]) if mapping_files else {}
     z_files = sorted(root.rglob("z.txt"))
-    dataset = GraspDataset(format="cornell", root=root, entries=[], load=load_cornell_sample)
+    dataset = GraspDataset(format="cornell", root=root, entries=[], load=load_sample)
     if z_files:
         object_of, notes = read_object_ids(z_files[0])
         dataset.notes.extend(notes)
@@ -250,8 +250,10 @@ def first_existing(*paths: Path) -> Path | None:
     return next((path for path in paths if path.exists()), None)
 
 
-def load_cornell_sample(entry: SampleEntry) -> Sample:
-    """Decode one indexed Cornell sample; errors name the offending file."""
+def load_sample(entry: SampleEntry) -> Sample:
+    """Decode one indexed sample, of this reader, of Jacquard's or of your own frames': the files its
+    entry names, each by its suffix (depth: a PCD point cloud or a TIFF; mask: a LabelMe drawing or a
+    PNG); errors name the offending file."""
     rgb = read_rgb(entry.rgb_path)
     shape = rgb.shape[:2]
     depth = mask = background = None

@@ -22,7 +22,7 @@ import csv
 import json
 from pathlib import Path
 
-from maskgd.data.cornell import first_existing, load_cornell_sample, read_rectangles
+from maskgd.data.cornell import first_existing, load_sample, read_rectangles
 from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry, Skipped
 from maskgd.grasp import Grasp
 
@@ -69,8 +69,8 @@ def read_frames(root: Path, strict: bool = False) -> GraspDataset:
     images = sorted(p for p in root.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
     if not images:
         raise DatasetError(f"{root}: no frames (<name>.png or .jpg with <name>_grasps.csv) found")
-    # Cornell's loader decodes what a frame has: a depth TIFF, a LabelMe drawing.
-    dataset = GraspDataset(format="frames", root=root, entries=[], load=load_cornell_sample)
+    # The shared loader decodes what a frame has: a depth TIFF, a LabelMe drawing.
+    dataset = GraspDataset(format="frames", root=root, entries=[], load=load_sample)
     unnamed, without_depth = 0, 0
     for image in images:
         stem = image.with_suffix("")

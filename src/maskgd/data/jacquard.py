@@ -6,7 +6,8 @@ per grasp (theta in degrees, w the opening, h the jaw size).
 
 Jacquard's theta turns clockwise on screen, the opposite of :mod:`maskgd.grasp`, so the reader
 negates it; ``tests/test_jacquard.py`` checks this against the real samples (the fingers land off
-the object with the negation, on it without).
+the object with the negation, on it without). A scene's files are decoded by the loader every
+reader shares (:func:`maskgd.data.cornell.load_sample`).
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from maskgd.data.images import check_same_size, read_depth, read_mask, read_rgb
-from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry, Skipped
+from maskgd.data.cornell import load_sample
+from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry, Skipped
 from maskgd.grasp import Grasp
 
 _SCENE = re.compile(r"^(\d+)_(.+)_RGB\.png$")
@@ -55,7 +56,7 @@ def read_jacquard(root: Path, strict: bool = False) -> GraspDataset:
     scenes = sorted(p for p in root.rglob("*_RGB.png") if _SCENE.match(p.name))
     if not scenes:
         raise DatasetError(f"{root}: no Jacquard scenes (<k>_<object>_RGB.png) found")
-    dataset = GraspDataset(format="jacquard", root=root, entries=[], load=load_jacquard_sample)
+    dataset = GraspDataset(format="jacquard", root=root, entries=[], load=load_sample)
     for rgb_path in scenes:
         match = _SCENE.match(rgb_path.name)
         scene_id = f"{match.group(1)}_{match.group(2)}"
@@ -88,25 +89,3 @@ def read_jacquard(root: Path, strict: bool = False) -> GraspDataset:
             )
         )
     return dataset
-
-
-def load_jacquard_sample(entry: SampleEntry) -> Sample:
-    rgb = read_rgb(entry.rgb_path)
-    shape = rgb.shape[:2]
-    depth = mask = None
-    if entry.depth_path is not None:
-        depth = read_depth(entry.depth_path)
-        check_same_size(entry.depth_path, depth, shape)
-    if entry.mask_path is not None:
-        mask = read_mask(entry.mask_path)
-        check_same_size(entry.mask_path, mask, shape)
-    return Sample(
-        rgb=rgb,
-        depth=depth,
-        mask=mask,
-        grasps=entry.grasps,
-        negatives=[],
-        object_id=entry.object_id,
-        path=entry.rgb_path,
-        sample_id=entry.sample_id,
-    )
