@@ -11,7 +11,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -27,10 +26,8 @@ from maskgd.masks import whiten
 from maskgd.metrics import bootstrap_interval, image_successes, jaccard_matrix, rectangle_match, top1_accuracy
 from maskgd.models.detector import top1
 from maskgd.models.segmenter import Segmenter
+from maskgd.pipeline import Pipeline
 from maskgd.segment import predict_masks
-
-if TYPE_CHECKING:
-    from maskgd.pipeline import Pipeline
 
 JACCARD_THRESHOLDS = (0.20, 0.225, 0.25, 0.275, 0.30, 0.325, 0.35)
 ANGLE_THRESHOLDS = (10, 15, 20, 25, 30)

@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import cv2
 import numpy as np
 
 from maskgd.grasp import Grasp
-
-if TYPE_CHECKING:
-    from maskgd.pipeline import Prediction
+from maskgd.prediction import Prediction
 
 JAW_COLOUR = (0, 200, 0)  # RGB: the gripper plates (the sides p1-p2 and p3-p0)
 OPENING_COLOUR = (230, 30, 30)  # the opening edges (p0-p1 and p2-p3)

@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import cv2
+import mlflow
 import numpy as np
 import torch
+from mlflow.exceptions import MlflowException
 from torch import nn
 
 from maskgd.augment import Framing, ViewConfig, view_image
@@ -33,7 +35,12 @@ from maskgd.models.detector import ScoredGrasp, decode_detections
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter
 from maskgd.models.turns import QuarterTurnEnsemble
+from maskgd.prediction import DetectedObject, Prediction
 from maskgd.segment import predict_masks, reads_height
+from maskgd.tracking import use_store
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
+from maskgd.training.segmentation import SegmenterLitModule
 
 BUNDLE = "pipeline.json"
 # "all", "largest", an object's index, or a pixel (x, y) of the input image on the object.
@@ -42,59 +49,6 @@ Target = str | int | tuple[float, float]
 
 class PipelineError(ValueError):
     """Input the pipeline cannot use, or a model it cannot find; the message says which."""
-
-
-@dataclass(frozen=True)
-class DetectedObject:
-    """One object the segmenter found: ``area`` in input pixels, ``bbox`` ``(x0, y0, x1, y1)`` with
-    ``x1, y1`` exclusive, ``mask`` over the input frame, and its grasps (best first; none unless the
-    object is a target)."""
-
-    index: int
-    area: int
-    bbox: tuple[int, int, int, int]
-    mask: np.ndarray
-    grasps: tuple[ScoredGrasp, ...]
-    target: bool
-
-    def to_dict(self) -> dict:
-        return {
-            "index": self.index,
-            "area": self.area,
-            "bbox": list(self.bbox),
-            "target": self.target,
-            "grasps": [grasp_dict(g) for g in self.grasps],
-        }
-
-
-def grasp_dict(scored: ScoredGrasp) -> dict:
-    x, y, theta, w, h = (round(float(v), 2) for v in scored.grasp.as_tuple())
-    return {"x": x, "y": y, "theta": theta, "w": w, "h": h, "score": round(scored.score, 4)}
-
-
-@dataclass(frozen=True)
-class Prediction:
-    """Everything found in one image; objects are ordered by area, largest first."""
-
-    width: int
-    height: int
-    objects: tuple[DetectedObject, ...]
-    note: str = ""
-
-    @property
-    def best(self) -> ScoredGrasp | None:
-        """The top-1 grasp over the target objects, or None."""
-        grasps = [g for o in self.objects if o.target for g in o.grasps]
-        return max(grasps, key=lambda g: g.score) if grasps else None
-
-    def to_dict(self) -> dict:
-        best = self.best
-        return {
-            "width": self.width,
-            "height": self.height,
-            "objects": [o.to_dict() for o in self.objects],
-            "best": grasp_dict(best) if best else None,
-        } | ({"note": self.note} if self.note else {})
 
 
 def parse_target(text: str | int | Sequence[float]) -> Target:
@@ -165,10 +119,6 @@ class Pipeline:
     @classmethod
     def from_checkpoints(cls, segmenter: Path, detector: Path, **options) -> Pipeline:
         """From the training stages' checkpoints (``best.ckpt`` files or the folders holding them)."""
-        from maskgd.training.grasping import GraspLitModule
-        from maskgd.training.run import load_trained
-        from maskgd.training.segmentation import SegmenterLitModule
-
         grasping = load_trained(GraspLitModule, detector)
         if grasping.hparams.get("view") is None:
             raise PipelineError(f"{detector}: the checkpoint does not say which view it was trained on")
@@ -179,11 +129,6 @@ class Pipeline:
     @classmethod
     def from_registry(cls, uri: str = "models:/maskgd@champion", root: Path | None = None) -> Pipeline:
         """From the MLflow registry of the project at ``root`` (default: the current folder)."""
-        import mlflow
-        from mlflow.exceptions import MlflowException
-
-        from maskgd.tracking import use_store
-
         root = Path.cwd() if root is None else Path(root)
         use_store(root)
         try:

@@ -4,7 +4,7 @@ Served with ``mlflow models serve -m models:/maskgd@champion --env-manager local
 ``POST /invocations`` with ``{"dataframe_records": [{"image": <base64 PNG or JPEG>, "target": "all",
 "depth": <base64 TIFF, optional>, "crop": "SIDE" or "LEFT,TOP,SIDE", optional}]}`` (``crop`` frames a
 camera other than the training one, as ``maskgd predict --crop``); each row's answer is
-:meth:`maskgd.pipeline.Prediction.to_dict`, or ``{"error": ...}`` for a row that cannot be read (the
+:meth:`maskgd.prediction.Prediction.to_dict`, or ``{"error": ...}`` for a row that cannot be read (the
 other rows are still answered).
 """
 
