@@ -21,9 +21,9 @@ import lightning as L
 from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, make_logger, provenance_tags, register_pytorch_model
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, provenance_tags, register_pytorch_model
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
-from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
+from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
 
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json
 

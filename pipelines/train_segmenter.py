@@ -13,8 +13,8 @@ import lightning as L
 import torch
 
 from maskgd.augment import AppearanceConfig
-from maskgd.tracking import SEGMENTER, make_logger, provenance_tags, register_pytorch_model
-from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
+from maskgd.tracking import SEGMENTER, provenance_tags, register_pytorch_model
+from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
 
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json

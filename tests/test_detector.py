@@ -7,9 +7,9 @@ import torch
 
 from maskgd.grasp import Grasp, angle_difference, as_array, to_detection_targets
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
-from maskgd.tracking import GRASP, make_logger, register_pytorch_model, use_store
+from maskgd.tracking import GRASP, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspDataModule, GraspLitModule, GraspViews
-from maskgd.training.run import TrainerConfig, fit
+from maskgd.training.run import TrainerConfig, fit, make_logger
 
 TINY = {
     "depth": 18,

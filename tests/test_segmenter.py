@@ -11,8 +11,8 @@ from maskgd.masks import whiten
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.models.weights import WeightsError
 from maskgd.segment import height_channel, predict_masks, segmenter_input
-from maskgd.tracking import SEGMENTER, make_logger, register_pytorch_model, use_store
-from maskgd.training.run import TrainerConfig, fit
+from maskgd.tracking import SEGMENTER, register_pytorch_model, use_store
+from maskgd.training.run import TrainerConfig, fit, make_logger
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule
 
 TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16]}

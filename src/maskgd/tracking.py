@@ -10,15 +10,11 @@ from __future__ import annotations
 import os
 import subprocess
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import mlflow
 import yaml
 from mlflow import MlflowClient
 from mlflow.entities.model_registry import ModelVersion
-
-if TYPE_CHECKING:
-    from lightning.pytorch.loggers import MLFlowLogger
 
 SEGMENTER = "maskgd-segmenter"
 GRASP = "maskgd-grasp"
@@ -88,26 +84,6 @@ def data_hashes(root: Path, paths: list[str]) -> dict[str, str]:
 
 def provenance_tags(root: Path, data_paths: list[str]) -> dict[str, str]:
     return {"git_commit": git_commit(root), **data_hashes(root, data_paths)}
-
-
-def make_logger(
-    root: Path, experiment: str, run_name: str, tags: dict[str, str], run_id: str | None = None
-) -> MLFlowLogger:
-    """Lightning's MLflow logger on the project's store (never its file-store default), continuing
-    ``run_id`` when given."""
-    # Imported here: the stages that only read or write the store (resolve_parents, the registry's
-    # commands) would otherwise import Lightning, seconds each time.
-    from lightning.pytorch.loggers import MLFlowLogger
-
-    experiment_id(root, experiment)
-    return MLFlowLogger(
-        experiment_name=experiment,
-        run_name=run_name,
-        tracking_uri=tracking_uri(root),
-        tags=tags,
-        artifact_location=artifact_location(root, experiment),
-        run_id=run_id,
-    )
 
 
 # What a registered network needs beside the project's own classes (which the project's environment

@@ -189,6 +189,25 @@ def interactive() -> bool:
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
+def make_logger(
+    root: Path, experiment: str, run_name: str, tags: dict[str, str], run_id: str | None = None
+) -> MLFlowLogger:
+    """Lightning's MLflow logger on the project's store (never its file-store default), continuing
+    ``run_id`` when given."""
+    # MLflow takes seconds to import: only where a stage logs, not where one loads a checkpoint (segment).
+    from maskgd.tracking import artifact_location, experiment_id, tracking_uri
+
+    experiment_id(root, experiment)
+    return MLFlowLogger(
+        experiment_name=experiment,
+        run_name=run_name,
+        tracking_uri=tracking_uri(root),
+        tags=tags,
+        artifact_location=artifact_location(root, experiment),
+        run_id=run_id,
+    )
+
+
 def fit(
     module: L.LightningModule,
     datamodule: L.LightningDataModule,
