@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from maskgd.lineage import Parent, load_parent, read_parent
+from maskgd.lineage import Parent, read_parent
 
 # The repository: where the MLflow store lives. `dvc exp run --temp` runs stages in a copy and
 # says where the repository is in DVC_ROOT.
@@ -23,7 +23,9 @@ def start_from_parent(stage: str, network) -> Parent | None:
     (``models/parents/<stage>.json``) and return it; None: the stage trains from scratch."""
     parent = read_parent(PARENTS / f"{stage}.json")
     if parent is not None:
-        from maskgd.tracking import use_store  # MLflow, only for a training that has a parent
+        # torch and MLflow, only for a training that has a parent: every stage imports this module.
+        from maskgd.tracking import use_store
+        from maskgd.training.parents import load_parent
 
         load_parent(network, parent, use_store(ROOT))
     return parent

@@ -11,11 +11,12 @@ import pytest
 import torch
 
 from maskgd import cli
-from maskgd.lineage import ParentError, load_parent, parent_state, resolve_parent
+from maskgd.lineage import ParentError, resolve_parent
 from maskgd.models.detector import DetectorConfig, build_detector
 from maskgd.models.weights import WeightsError, apply_weights
 from maskgd.registry import CHAMPION, describe, promote
 from maskgd.tracking import SEGMENTER, experiment_id, register_pytorch_model, use_store
+from maskgd.training.parents import load_parent, parent_state
 from maskgd.training.run import FreezeFirstEpochs
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 

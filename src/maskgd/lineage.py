@@ -1,31 +1,34 @@
-"""Where a training run starts from: ``init_from``, resolved to a fixed parent, its weights, its lineage.
+"""Where a training run starts from: ``init_from``, resolved to a fixed parent, and its lineage.
 
 ``init_from`` is ``none``, a registry URI (``models:/maskgd-segmenter@champion``,
 ``models:/maskgd-grasp/3``) or a Lightning checkpoint (a ``.ckpt`` file, or a stage's folder holding
 ``best.ckpt``). :func:`resolve_parent` turns it into a :class:`Parent` that no longer moves: an alias
 becomes the version it points to now, a checkpoint its SHA-256. Written to a file that the training
 stage depends on, it makes DVC re-run the training when the alias moves or the file changes, and
-nothing else. The parent's network is loaded into the new one only where every tensor fits.
+nothing else. The parent's network is loaded into the new one (only where every tensor fits) by
+:mod:`maskgd.training.parents`.
 """
 
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
-
-# torch and MLflow are imported where the weights are: the resolve_parents stage runs on every
-# `dvc repro` and takes 0.3 s without them, 6 s with them (mlflow.pytorch imports Lightning).
-if TYPE_CHECKING:
-    import torch
-    from mlflow import MlflowClient
-    from torch import nn
+from typing import Protocol
 
 _REGISTRY_URI = re.compile(r"^models:/(?P<name>[^/@]+)(?:@(?P<alias>[^/@]+)|/(?P<version>\d+))$")
+
+
+class RegistryClient(Protocol):
+    """What resolving a registry URI asks of the project's :class:`mlflow.MlflowClient`. Named here, not
+    imported: the resolve_parents stage runs on every `dvc repro` and takes 0.3 s without MLflow, seconds
+    with it; the weights, which need torch and MLflow, load in :mod:`maskgd.training.parents`."""
+
+    def get_model_version_by_alias(self, name: str, alias: str): ...
+
+    def get_model_version(self, name: str, version: str): ...
 
 
 class ParentError(LookupError):
@@ -65,7 +68,7 @@ def names_parent(init_from: str | None) -> bool:
     return init_from not in (None, "", "none")
 
 
-def resolve_parent(init_from: str | None, client: MlflowClient | None = None) -> Parent | None:
+def resolve_parent(init_from: str | None, client: RegistryClient | None = None) -> Parent | None:
     """The fixed parent ``init_from`` names now (None for ``none``); ``client``: the project's store,
     needed for registry URIs."""
     if not names_parent(init_from):
@@ -94,38 +97,3 @@ def _checkpoint_file(path: Path) -> Path:
     if not path.is_file():
         raise ParentError(f"init_from {str(path)!r}: no checkpoint there (a .ckpt file or a folder with best.ckpt)")
     return path
-
-
-def parent_state(parent: Parent, client: MlflowClient | None = None) -> dict[str, torch.Tensor]:
-    """The parent's network weights (the state dict of the module the LightningModule calls
-    ``model``, which is what the registry holds); ``client``: the project's store, for a registered
-    parent."""
-    import mlflow.pytorch
-    import torch
-    from mlflow.exceptions import MlflowException
-
-    if parent.model is not None:
-        if client is None:
-            raise ParentError(f"{parent.uri}: a registered parent needs the project's MLflow store")
-        try:
-            location = client.get_model_version_download_uri(parent.model, parent.version)
-            return mlflow.pytorch.load_model(location, map_location="cpu").state_dict()
-        except MlflowException as error:
-            raise ParentError(f"{parent.uri}: cannot load the registered model ({error.message})") from error
-    path = Path(parent.uri)
-    content = path.read_bytes()  # read once: hashed, then loaded
-    if hashlib.sha256(content).hexdigest() != parent.sha256:
-        raise ParentError(f"{path}: changed since init_from was resolved; resolve it again")
-    try:
-        state = torch.load(io.BytesIO(content), map_location="cpu", weights_only=False)["state_dict"]
-    except Exception as error:  # truncated, not a Lightning checkpoint
-        raise ParentError(f"{path}: not a readable Lightning checkpoint ({error})") from error
-    return {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
-
-
-def load_parent(network: nn.Module, parent: Parent, client: MlflowClient | None = None) -> None:
-    """Start ``network`` from ``parent``'s weights; a parent of another architecture is refused with
-    the tensors that differ (:func:`maskgd.models.weights.apply_weights`)."""
-    from maskgd.models.weights import apply_weights
-
-    apply_weights(network, parent_state(parent, client), parent.uri, name="parent")
