@@ -1,0 +1,114 @@
+"""The library's imports flow one way: no module of ``src/maskgd`` imports, however indirectly, one
+that imports it, and none hides such a circle under ``TYPE_CHECKING`` or inside a function (every
+import counts, wherever it sits)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+PACKAGE = "maskgd"
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(SRC).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imported_modules(tree: ast.Module, name: str, is_package: bool, modules: set[str]) -> set[str]:
+    """The project's modules that ``tree`` (the module ``name``) imports, anywhere in it: ``from A
+    import B`` names the module ``A.B`` where there is one, else ``A``."""
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = name.split(".") if is_package else name.split(".")[:-1]
+                base = base[: len(base) - node.level + 1]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module
+            for alias in node.names:
+                found.add(f"{source}.{alias.name}" if f"{source}.{alias.name}" in modules else source)
+    return {module for module in found if module in modules and module != name}
+
+
+def import_graph() -> tuple[dict[str, set[str]], dict[str, ast.Module]]:
+    """Each module of the package -> the project's modules it imports, and each module's syntax tree."""
+    paths = {module_name(path): path for path in sorted((SRC / PACKAGE).rglob("*.py"))}
+    trees = {name: ast.parse(path.read_text(), str(path)) for name, path in paths.items()}
+    modules = set(paths)
+    graph = {
+        name: imported_modules(tree, name, paths[name].name == "__init__.py", modules) for name, tree in trees.items()
+    }
+    return graph, trees
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One import circle through each strongly connected group of modules (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    groups: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        for imported in sorted(graph[module]):
+            if imported not in index:
+                visit(imported)
+                low[module] = min(low[module], low[imported])
+            elif imported in stack:
+                low[module] = min(low[module], index[imported])
+        if low[module] == index[module]:
+            group = []
+            while True:
+                member = stack.pop()
+                group.append(member)
+                if member == module:
+                    break
+            if len(group) > 1:
+                groups.append(sorted(group))
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    return groups
+
+
+def type_checking_imports(tree: ast.Module) -> list[int]:
+    """The lines of the imports under ``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``)."""
+    lines = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.If):
+            continue
+        test = node.test
+        if (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+            isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+        ):
+            lines += [n.lineno for n in ast.walk(node) if isinstance(n, ast.Import | ast.ImportFrom)]
+    return lines
+
+
+def test_the_graph_sees_the_modules_and_their_imports():
+    graph, _ = import_graph()
+    assert {"maskgd.pipeline", "maskgd.overlays", "maskgd.data.cornell", "maskgd.grasp"} <= set(graph)
+    assert "maskgd.grasp" in graph["maskgd.overlays"] and "maskgd.training.grasping" in graph["maskgd.pipeline"]
+
+
+def test_cycles_finds_a_circle_however_long():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle_in_the_library():
+    graph, _ = import_graph()
+    assert cycles(graph) == []
+
+
+def test_no_import_under_type_checking():
+    _, trees = import_graph()
+    hidden = {name: lines for name, tree in trees.items() if (lines := type_checking_imports(tree))}
+    assert hidden == {}
