@@ -25,19 +25,20 @@ test: setup
 	ruff check src pipelines tests benchmarks
 	pytest
 
-# Figures for docs/benchmarks.md. Inference benchmarks use the models of this checkout (after `make repro`);
-# bench_repro.py times the whole default pipeline in a fresh clone of the current commit and keeps that clone
-# for bench_turns.py, which scores its models' test-time proposals and quarter-turn looks on a world of
-# another synthetic seed (about 12 minutes), bench_opening.py, the opening check's settings on that
-# world (about 3 minutes), bench_real_frames.py, where and why its models miss on the real frames
-# (under a minute), bench_finetune.py, which fine-tunes its champions on the
-# Jacquard samples against training from scratch (about 14 minutes), and bench_seeds.py, which trains and
-# evaluates it again with training seeds 1 and 2 (about 25 minutes).
+# The figures of docs/benchmarks.md, each script the one its section names. The data-stage, metric, precision,
+# detector-step and inference benchmarks use this checkout (its models after `make repro`); bench_repro.py times
+# the default pipeline in a fresh clone of this commit and keeps the clone for the ones that read its models:
+# bench_turns.py and bench_opening.py (test-time proposals, quarter turns and the opening check on a world of
+# another synthetic seed, about 15 minutes), bench_real_frames.py (which real frames each method misses and
+# why, under a minute), bench_finetune.py (its champions fine-tuned on the Jacquard samples against training
+# from scratch, about 14 minutes with bf16) and bench_seeds.py (training seeds 1 and 2, about 25 minutes).
+# bench_knobs.py retrains one stage with settings given on its command line, so it is run by hand.
 benchmarks: repro
 	python benchmarks/bench_synthetic.py
 	python benchmarks/bench_metric.py
 	python benchmarks/bench_augment.py
 	python benchmarks/bench_precision.py
+	python benchmarks/bench_detector_step.py
 	python benchmarks/bench_inference.py
 	python benchmarks/bench_predict.py --serve
 	rm -rf $(BENCH_CLONE)
