@@ -4,12 +4,12 @@
 dataset: synthetic
 
 # Where each dataset comes from and what the stages need to know about it.
-#   format:        its reader, cornell or jacquard
+#   format:        its reader: cornell, jacquard, or frames (a folder of your own labelled frames)
 #   source:        synthetic (generated here, in the Cornell layout; options under `synthetic:`, the
 #                  fields of maskgd.data.synthetic.SyntheticConfig), path (a local folder or zip/tar
 #                  archive you already have) or url (files: [{url, sha256}], archives extracted)
 #   masks:         auto (the automatic labeller) or shipped (the dataset's own masks where it has them)
-#   depth_range_m: near and far depth that RGD input scales to 0-255
+#   depth_range_m: near and far depth, in metres, that RGD input scales to 0-255
 #   crop:          side in pixels of the centre crop every image is cut to (null: the largest
 #                  centred square); a fixed geometry, never placed by labels
 datasets:
@@ -47,26 +47,26 @@ download:
   on_corrupt: stop  # stop: any undecodable sample stops the stage; skip: list it in the manifest
 
 mask_label:
-  height_m: 0.005             # above the table plane: the object
+  height_m: 0.005             # metres above the fitted table plane that count as object
   band: 4                     # pixels each side of the depth/background edge that GrabCut decides
   region_margin: 40           # pixels around the grasps' hull where the object may be
-  work_size: 384              # GrabCut's working resolution (longer side)
-  grabcut_iterations: 3
-  smoothing: 5
-  confidence_threshold: 0.6   # automatic masks below this are flagged and kept out of training
+  work_size: 384              # GrabCut's working resolution: the longer side, in pixels
+  grabcut_iterations: 3       # GrabCut passes, 1 or more
+  smoothing: 5                # side in pixels of the opening-and-closing kernel that cleans the mask
+  confidence_threshold: 0.6   # 0-1; automatic masks below this are flagged and kept out of training
   workers: 2
 
 split:
   protocol: joint       # joint (one model, image- and object-wise tests), image_wise or object_wise
   folds: 5              # 4:1; k-fold cross-validation: dvc exp run -S split.fold=1 ... 4
-  fold: 0
-  val_fraction: 0.15
+  fold: 0               # the fold that tests, 0 .. folds - 1
+  val_fraction: 0.15    # share of the training ids (whole objects where the split is object-wise) that validate
   seed: 0
   background_shift: stone  # synthetic data: the test scenes again on this held-out table family (null: none)
   multi_object_scenes: 30  # synthetic data: scenes of 2-5 test objects, each one a target in turn (0: none)
 
 augment:
-  size: 160             # side of the square view the dataset's crop is resized to
+  size: 160             # side in pixels of the square view the dataset's crop is resized to
   input: rgb            # rgb, or rgd (blue replaced by depth)
   copies: 3             # views per training image: the plain one and copies - 1 augmented
   seed: 0
@@ -74,11 +74,11 @@ augment:
   workers: 2
   augmentation:
     rotate: 180         # degrees, either way
-    translate_px: 50
-    scale: [1.0, 1.0]
-    brightness: 0.2
+    translate_px: 50    # source pixels, either way
+    scale: [1.0, 1.0]   # range of zoom factors ([1.0, 1.0]: none)
+    brightness: 0.2     # fractions, either way
     contrast: 0.2
-    flip: false
+    flip: false         # mirror at random
 
 # Lightning's Trainer settings for both training stages: scale out with devices / strategy (ddp) /
 # num_nodes; on a GPU, accelerator: gpu.
@@ -87,24 +87,26 @@ trainer:
   devices: 1
   strategy: auto
   num_nodes: 1
-  # auto: bf16 autocast where the machine runs bf16 natively (a CPU with AVX512-BF16 or AMX, most
-  # GPUs), float32 elsewhere, where emulated bf16 trains 2-3x slower (benchmarks/bench_precision.py).
-  # metrics/train_*.json say which a training used: the two give different weights.
+  # auto, bf16-mixed or 32-true. auto: bf16 autocast where the machine runs bf16 natively (a CPU with
+  # AVX512-BF16 or AMX, most GPUs), float32 elsewhere. metrics/train_*.json say which a training used:
+  # the two give different weights.
   precision: auto
 
 train_segmenter:
   model:
     encoder: vgg16          # the paper's; vgg11 is lighter
     width: 0.25             # channel multiplier; 1.0 (with pretrained: imagenet) is the paper's
-    decoder_channels: [8, 16, 32, 64]
+    decoder_channels: [8, 16, 32, 64]  # channels of the four decoder levels, finest first
     deep_supervision: false
     pretrained: none        # none, imagenet (torchvision's cache), or a path to a state dict
-    input_size: 96          # run at this size and up-sample the mask (null: the view's size)
+    input_size: 96          # pixels: run at this size and up-sample the mask (null: the view's size)
     # rgbh: RGB and the height above the table plane, from depth (objects stand on the table, whatever
     # it looks like); rgb: colours only, for cameras without depth.
     inputs: rgbh
   # Changes of look (masks unchanged) on every training view, drawn anew each epoch: what a table
-  # family, light or camera the segmenter never saw may do (maskgd.augment.AppearanceConfig).
+  # family, light or camera the segmenter never saw may do (maskgd.augment.AppearanceConfig). hue in
+  # degrees; saturation, brightness and contrast fractions, gamma a fraction around 1, all either
+  # way; blur, noise, jpeg and grey the chances (0-1) of each. All 0: no change.
   appearance:
     hue: 40           # degrees, either way
     saturation: 0.3
@@ -120,10 +122,9 @@ train_segmenter:
   # scratch. The resolve_parents stage fixes an alias to its version (profiles/finetune.yaml).
   init_from: none
   freeze_epochs: 0        # the encoder stays frozen for the first N epochs (fine-tuning)
-  # 8, not 4: validation IoU still rose at epoch 4 (0.913; 8 epochs 0.931, the real frames 0.75 -> 0.78;
-  # benchmarks/bench_knobs.py, docs/benchmarks.md), for about 80 s more of the default run.
+  # Passes over the training views; the checkpoint kept is the best on validation.
   max_epochs: 8
-  batch_size: 8           # 8, not 16: twice the steps in the same epochs, what the segmenter needs most
+  batch_size: 8           # views per optimiser step
   lr: 0.003
   weight_decay: 0.0001
   seed: 0
@@ -138,30 +139,25 @@ train_grasp:
     depth: 18                     # ResNet depth: 18, 34, 50 or 101 (the paper's)
     pretrained: none              # none, imagenet (torchvision's cache), or a path to a state dict
     angle_bins: 19
-    image_size: 256               # the detector's input side (the view is resized to it)
-    anchor_sizes: [16, 32, 64]    # 3 scales ...
+    image_size: 256               # the detector's input side in pixels (the view is resized to it)
+    anchor_sizes: [16, 32, 64]    # 3 scales, in detector-input pixels ...
     aspect_ratios: [0.25, 0.5, 1.0]  # ... x 3 aspect ratios (height / width)
-    rpn_batch_size_per_image: 128
-    # 1,000 anchors into training's NMS and RoIAlign at 1 sample a bin: a CPU step 14% faster than
-    # torchvision's 2,000 and 2 (the paper profile's), with no loss over two runs of each
-    # (docs/benchmarks.md: the run-to-run spread is larger than any difference between them).
+    rpn_batch_size_per_image: 128  # anchors sampled per image for the proposal network's loss
+    # Anchors into the proposal network's NMS, in training and at test time (torchvision's: 2,000, 1,000),
+    # then the proposals it keeps for the heads, in training and at test time.
     rpn_pre_nms_top_n_train: 1000
     rpn_pre_nms_top_n_test: 1000
     rpn_post_nms_top_n_train: 300
-    # 10 proposals, not 30, into the test-time heads: on a world of other objects Mask-GD's top-1
-    # 88.7 -> 92.4% with predicted masks (92.4 -> 93.9 with true ones), and 1.5x faster a view
-    # (benchmarks/bench_turns.py): fewer spurious proposals to win the top-1.
+    # Each test-time proposal is a candidate top-1; fewer are faster and leave fewer spurious ones.
     rpn_post_nms_top_n_test: 10
     sampled_rois: 16              # RoIs per image through layer4 in training: its main cost
-    roi_sampling_ratio: 1         # RoIAlign samples per bin and axis
-    positive_fraction: 0.5        # of them at most this share grasps, the rest background
-    nms_thresh: 0.3
-    detections_per_img: 10
-    # The credibility rule (maskgd.models.detector.CredibleGraspHeads). proposal: a proposal's chance of
-    # being a grasp at all, at its likeliest angle; angle_class (the paper's): each angle class alone
-    # must beat the background, which at the centre of a disc, graspable at every angle, none does
-    # (on training and validation views of the committed run's detector: 88.5 -> 96.5% and
-    # 85.4 -> 89.6%, discs 11/20 -> 20/20; docs/benchmarks.md).
+    roi_sampling_ratio: 1         # RoIAlign samples per bin and axis, 1 or more
+    positive_fraction: 0.5        # 0-1: of them at most this share grasps, the rest background
+    nms_thresh: 0.3               # 0-1: a detection overlapping a better one by more (IoU) is dropped
+    detections_per_img: 10        # detections kept per view, best first
+    # The credibility rule (maskgd.models.detector.CredibleGraspHeads). proposal: a proposal is scored
+    # by its chance of being a grasp at all, at its likeliest angle; angle_class (the paper's): each
+    # angle class alone must beat the background, which none does where every angle grasps (a disc).
     scoring: proposal
   whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)
   # Fine-tuning, per detector: as train_segmenter.init_from (models:/maskgd-grasp@champion,
@@ -173,7 +169,7 @@ train_grasp:
   loss_weights: {loss_objectness: 1.0, loss_rpn_box_reg: 1.0, loss_classifier: 1.0, loss_box_reg: 1.0}
   optimizer: adamw
   lr: 0.001
-  warmup_steps: 50
+  warmup_steps: 50                # optimiser steps of linear learning-rate warm-up
   weight_decay: 0.0001
   max_epochs: 3
   val_check_interval: 1.0         # validations (and checkpoints) an epoch: 0.5 for two
@@ -183,17 +179,15 @@ train_grasp:
 
 evaluate:
   overlays: 4          # best and worst test images drawn, per test
-  # Both detectors, and the registered pipeline, look at each view in this many quarter turns and
-  # keep the grasp the turns agree on (maskgd.models.turns): 4 looks, 4 times the detector's time,
-  # gained 1.5 points with predicted masks and none with true ones on a world of other objects
-  # (benchmarks/bench_turns.py, docs/benchmarks.md). 1: one look.
+  # 1-4: both detectors, and the registered pipeline, look at each view in this many quarter turns
+  # and keep the grasp the turns agree on (maskgd.models.turns); each look is one more detector pass.
+  # 1: one look.
   turns: 1
   # Mask-GD's detections re-scored by how well each opening fits the stretch of its object's mask
   # the fingers would close on (maskgd.models.opening): a detection loses weight x |log(w / needed)|
-  # (capped at 1). finger_margin: the fingers' room beyond the object in view pixels (the synthetic
-  # gripper's 6 at the 640 x 480 frame); jaw_share: the middle of the jaw the stretch is judged over.
-  # On a world of other objects: top-1 92.4 -> 94.4% with predicted masks, 93.9 -> 95.1% with true
-  # ones, 2 ms a view (benchmarks/bench_opening.py, docs/benchmarks.md). weight 0: no check.
+  # (capped at 1); weight >= 0, 0: no check. finger_margin: the fingers' room beyond the object in view
+  # pixels (the synthetic gripper's 6 at the 640 x 480 frame); jaw_share, in (0, 1]: the middle share
+  # of the jaw the stretch is judged over.
   opening_check:
     weight: 0.2
     finger_margin: 3
