@@ -1,16 +1,17 @@
 # Fine-tune the synthetic champions on a few labelled real frames (here the 28 Jacquard samples), as
 # overrides of params.yaml; the second step of a two-step recipe, after the default `dvc repro`:
 #   dvc exp run -n finetune $(python pipelines/overrides.py profiles/finetune.yaml)
-# For your own frames, point datasets.<yours> at them and set dataset to it (README: "Your own
-# objects"). An alias is fixed to its version when the run starts (models/parents/*.json); pin a
-# version (models:/maskgd-segmenter/1) to repeat a fine-tuning exactly after the champion moved.
+# For your own frames, point datasets.<yours> at them and set dataset to it (docs/training.md,
+# "Fine-tuning on your own objects"). An alias is fixed to its version when the run starts
+# (models/parents/*.json); pin a version (models:/maskgd-segmenter/1) to repeat a fine-tuning exactly
+# after the champion moved.
 dataset: jacquard_samples
 augment.copies: 20                      # few frames: many views of each
 train_segmenter.init_from: models:/maskgd-segmenter@champion
-train_segmenter.model.input_size: null  # the whole 160 px view: IoU 0.94 against 0.87 at 96 px (docs/benchmarks.md)
+train_segmenter.model.input_size: null  # the whole 160 px view (why: docs/benchmarks.md)
 train_segmenter.freeze_epochs: 1        # the decoder adapts before the encoder moves
 train_segmenter.lr: 0.001
-train_segmenter.max_epochs: 3         # 3, not 4: IoU 0.93-0.95 after 4 in every run; its fit a quarter shorter
+train_segmenter.max_epochs: 3         # passes over the training views (why 3: docs/benchmarks.md)
 train_grasp.init_from.maskgd: models:/maskgd-grasp@champion
 train_grasp.init_from.whole_image: models:/maskgd-grasp-whole-image@champion
 train_grasp.freeze_epochs: 1
