@@ -1,9 +1,9 @@
 """The figures of README.md and docs/benchmarks.md that the committed metrics give, written from them.
 
 Each generated block lies between two marker lines (``<!-- begin NAME ... -->``, ``<!-- end NAME -->``):
-the README's results table, and in docs/benchmarks.md the committed run's targets and its Table III
-by table family. Every figure of the project in them comes from ``metrics/*.json``; the paper's
-figures are the ones ``../shared/REFERENCE.md`` quotes from the Mask-GD paper.
+the README's results table, and in docs/benchmarks.md the committed run's targets, its validation
+figures and its Table III by table family. Every figure of the project in them comes from
+``metrics/*.json``; the paper's figures are the ones ``../shared/REFERENCE.md`` quotes from the paper.
 
     python docs/render_figures.py            # rewrite the blocks from metrics/
     python docs/render_figures.py --check    # exit 1 (and say which file) when a block is stale
@@ -46,6 +46,7 @@ PAPER = {
 }
 PAPER_WHOLE_IMAGE = {"background_shift": "93.6 -> 89.4 (Jacquard -> Cornell)"}
 PAPER_FPS = 9.43
+TRAINED_DETECTORS = [("Mask-GD's detector", "maskgd"), ("the whole-image detector", "whole_image")]
 
 
 def pct(value: float) -> str:
@@ -262,6 +263,27 @@ def render_families(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def render_training(metrics: dict[str, dict]) -> str:
+    """What each training stage of the committed run reached on validation, in what precision and time."""
+    segmenter = metrics.get("train_segmenter", {})
+    detectors = [(name, metrics.get(f"train_grasp_{key}", {})) for name, key in TRAINED_DETECTORS]
+    parts = []
+    if segmenter:
+        parts.append(
+            f"the segmenter's IoU {segmenter['val_iou']:.3f} after {segmenter['epochs']} epochs "
+            f"({segmenter['precision']}, `Trainer.fit` {segmenter['train_seconds']} s)"
+        )
+    for name, block in detectors:
+        if block:
+            missing = block.get("val_without_prediction", 0)
+            parts.append(
+                f"{name} {pct(block['val_accuracy'])}% of {block['val_images']} views"
+                + (f" ({missing} without a credible grasp)" if missing else "")
+                + f" after {block['epochs']} epochs ({block['precision']}, {block['train_seconds']} s)"
+            )
+    return "Validation: " + "; ".join(parts) + "." if parts else ""
+
+
 def load_metrics(root: Path) -> dict[str, dict]:
     """Every ``metrics/*.json`` of the project at ``root``, by name."""
     return {path.stem: json.loads(path.read_text()) for path in sorted((Path(root) / "metrics").glob("*.json"))}
@@ -275,6 +297,7 @@ def blocks(metrics: dict[str, dict]) -> dict[str, dict[str, str]]:
         "docs/benchmarks.md": {
             "targets": render_targets(evaluate, segment, labels),
             "families": render_families(evaluate),
+            "training": render_training(metrics),
         },
     }
 

@@ -59,6 +59,19 @@ def test_a_stale_figure_fails_the_check(tmp_path):
     assert render_figures.main(["--root", str(tmp_path), "--check"]) == 0  # ... and current again
 
 
+def test_the_benchmarks_page_is_checked_too(tmp_path):
+    shutil.copytree(REPO / "metrics", tmp_path / "metrics")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "benchmarks.md").write_text((REPO / "docs" / "benchmarks.md").read_text())
+    assert render_figures.main(["--root", str(tmp_path), "--check"]) == 0
+    training = json.loads((tmp_path / "metrics" / "train_segmenter.json").read_text())
+    training["val_iou"] = 0.5
+    (tmp_path / "metrics" / "train_segmenter.json").write_text(json.dumps(training))
+    assert render_figures.main(["--root", str(tmp_path), "--check"]) == 1
+    render_figures.main(["--root", str(tmp_path)])
+    assert "the segmenter's IoU 0.500 after" in (tmp_path / "docs" / "benchmarks.md").read_text()
+
+
 def test_figures_are_printed_as_the_report_prints_them():
     block = {"maskgd": 0.5625, "ci95": {"maskgd": [0.45, 1.0]}, "heuristic": 0.7143}
     assert render_figures.with_interval(block, "maskgd") == "56.2 (45.0-100)"
