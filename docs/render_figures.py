@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import textwrap
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -147,23 +148,22 @@ def render_table(metrics: dict, segment: dict) -> str:
     lines.append("| paper: a detector on the whole image | " + " | ".join(paper) + " |")
 
     by_objects = [short for _, short, _, block in columns if block.get("interval_over") == "objects"]
-    lines += [
-        "",
+    notes = [
         "Intervals: seeded bootstrap 95% over test images"
         + (f", over objects for {' and '.join(by_objects)}" if by_objects else "")
         + ". Before the background shift, on their own tables, the same scenes give Mask-GD "
         + f"{with_interval(metrics['pooled_test'], 'maskgd')} and the whole-image detector "
-        + f"{with_interval(metrics['pooled_test'], 'whole_image')}.",
+        + f"{with_interval(metrics['pooled_test'], 'whole_image')}."
     ]
     latency = metrics.get("latency_ms")
     if latency and "fps" in metrics:
-        lines.append(
+        notes.append(
             f"The whole pipeline runs at {metrics['fps']} images/s at batch 1 on the committed run's CPU "
             f"(segment {latency['segment']} ms + detect {latency['detect']} ms a view; the paper: "
             f"{PAPER_FPS} FPS on a GPU)."
         )
-    lines += [f"Real frames skipped: {reason}." for reason in skipped]
-    return "\n".join(lines)
+    notes += [f"Real frames skipped: {reason}." for reason in skipped]
+    return "\n".join([*lines, "", *(textwrap.fill(note, 110, break_on_hyphens=False) for note in notes)])
 
 
 def _drop(metrics: dict, method: str) -> float:
