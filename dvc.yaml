@@ -180,7 +180,7 @@ stages:
       - pipelines/evaluate.py
       - src/maskgd/augment.py
       - src/maskgd/data
-      - src/maskgd/evaluation.py
+      - src/maskgd/evaluation
       - src/maskgd/baselines.py
       - src/maskgd/metrics.py
       - src/maskgd/gripper.py
@@ -188,6 +188,8 @@ stages:
       - src/maskgd/models/turns.py
       - src/maskgd/registry.py
       - src/maskgd/pipeline.py
+      - src/maskgd/prediction.py
+      - src/maskgd/overlays.py
       - src/maskgd/serving.py
       - src/maskgd/served_model.py
       - models/segmenter

@@ -1,6 +1,6 @@
 """The evaluation's pieces on cases whose answers are known: scoring with intervals, the stricter
-readings, the threshold sweeps, the angle confusion, the heuristic baseline and the multi-object
-target check."""
+readings, the threshold sweeps, the angle confusion, the heuristic baseline, the method table and the
+multi-object target check."""
 
 from __future__ import annotations
 
@@ -8,18 +8,21 @@ import numpy as np
 import pytest
 import torch
 
+from maskgd.augment import View
 from maskgd.baselines import principal_axis_grasp
-from maskgd.data.images import read_rgb
+from maskgd.data.images import read_rgb, to_tensor
 from maskgd.data.synthetic import SyntheticConfig, fill, generate_multi_object, read_scene_objects
 from maskgd.data.synthetic.objects import annulus
 from maskgd.evaluation import (
     MemoisedDetector,
+    Methods,
     angle_confusion,
     score_methods,
     scores_by_family,
     summarise,
     target_successes,
     threshold_sweeps,
+    view_part,
 )
 from maskgd.grasp import Grasp, encode_angle
 from maskgd.metrics import bootstrap_interval
@@ -123,6 +126,41 @@ def test_a_memoised_detector_answers_a_repeated_image_from_memory():
     # Same bytes, another shape: another image.
     memoised([torch.zeros(3, 4, 16)])
     assert detector.shown == 3
+
+
+class Recording(torch.nn.Module):
+    """Finds nothing in any image, and keeps each image's mean: which images it was shown."""
+
+    def __init__(self):
+        super().__init__()
+        self.means = []
+
+    def forward(self, images):
+        self.means += [round(float(image.mean()), 4) for image in images]
+        nothing = {"boxes": torch.zeros(0, 4), "labels": torch.zeros(0, dtype=torch.int64), "scores": torch.zeros(0)}
+        return [nothing for _ in images]
+
+
+def test_the_method_table_gives_each_row_its_own_views():
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 255, (32, 32, 3), dtype=np.uint8) for _ in range(2)]
+    masks = [np.zeros((32, 32), dtype=bool) for _ in images]
+    masks[0][8:24, 12:20], masks[1][4:12, 4:28] = True, True
+    predicted = [np.roll(mask, 3, axis=1) for mask in masks]  # whitens other pixels than the true masks
+    part = view_part([View(i, None, m, TRUTHS[0]) for i, m in zip(images, masks, strict=True)], predicted)
+    maskgd, whole = Recording(), Recording()
+    rows = Methods(19, maskgd, whole, {"opening": 10, "jaw": 4}).predict_all(part)
+
+    def means(pictures):
+        return [round(float(to_tensor(picture).mean()), 4) for picture in pictures]
+
+    assert maskgd.means == means(part["whitened"]) + means(part["true_whitened"]) and whole.means == means(images)
+    assert rows["maskgd"] == rows["whole_image"] == [None, None]
+    assert rows["heuristic"] == [principal_axis_grasp(m, opening=10, jaw=4) for m in predicted]
+    assert rows["heuristic_gt_mask"] == [principal_axis_grasp(m, opening=10, jaw=4) for m in masks]
+    assert list(Methods(19, maskgd=maskgd).predict_all(part, ("maskgd_gt_mask",))) == ["maskgd_gt_mask"]
+    with pytest.raises(ValueError, match="whole_image detector"):
+        Methods(19, maskgd=maskgd).predict_all(part)
 
 
 def test_threshold_sweeps_tighten_monotonically_and_cross_where_expected():

@@ -5,8 +5,16 @@ import pytest
 
 from maskgd.cli import main as cli
 from maskgd.evaluation import render_report
-from maskgd.registry import CHALLENGER, CHAMPION, RegistryError, describe, promote, record_and_promote
-from maskgd.tracking import git_commit, use_store
+from maskgd.registry import (
+    CHALLENGER,
+    CHAMPION,
+    RegistryError,
+    describe,
+    promote,
+    promote_evaluated,
+    record_and_promote,
+)
+from maskgd.tracking import GRASP, SEGMENTER, git_commit, use_store
 
 
 @pytest.fixture
@@ -34,6 +42,20 @@ def test_first_becomes_champion_better_replaces_worse_stays_challenger(registry)
     # A champion measured on another split cannot be compared: the new measurement takes over.
     assert record_and_promote(registry, "m", "4", 0.10, "other split").promoted
     assert registry.get_model_version("m", "4").tags["test_split"] == "other split"
+
+
+def test_evaluated_versions_are_scored_by_their_row_on_the_primary_test(mlflow_root):
+    client = use_store(mlflow_root)
+    for name in (SEGMENTER, GRASP):
+        client.create_registered_model(name)
+        client.create_model_version(name, source=str(mlflow_root / "artifact"))
+    metrics = {"segmentation_iou": 0.9, "image_wise": {"maskgd": 0.8}, "object_wise": {"maskgd": 0.7}}
+    decisions = promote_evaluated(client, {SEGMENTER: "1", GRASP: "1"}, metrics, ["image_wise", "object_wise"], "s")
+    assert [(d.name, d.score, d.promoted) for d in decisions] == [(SEGMENTER, 0.9, True), (GRASP, 0.8, True)]
+    tags = client.get_model_version(GRASP, "1").tags
+    assert tags["test_split"] == "s:image_wise"
+    assert (tags["accuracy_image_wise"], tags["accuracy_object_wise"]) == ("0.8", "0.7")
+    assert "accuracy_image_wise" not in client.get_model_version(SEGMENTER, "1").tags
 
 
 def test_missing_versions_are_refused(registry, mlflow_root, capsys):

@@ -17,8 +17,12 @@ from dataclasses import dataclass
 from mlflow import MlflowClient
 from mlflow.exceptions import MlflowException
 
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE
+
 CHAMPION, CHALLENGER = "champion", "challenger"
 SCORE_TAG, SPLIT_TAG = "test_score", "test_split"
+# The row of the evaluation's tests each registered model is scored by; the segmenter: its mask IoU.
+EVALUATED_ROW = {GRASP: "maskgd", GRASP_WHOLE_IMAGE: "whole_image", PIPELINE: "maskgd"}
 
 
 class RegistryError(LookupError):
@@ -89,6 +93,21 @@ def record_and_promote(
     if promoted:
         _set_alias(client, name, CHAMPION, version)
     return Decision(name, str(version), score, str(current.version) if current else None, current_score, promoted)
+
+
+def promote_evaluated(
+    client: MlflowClient, versions: dict[str, str], metrics: dict, tests: list[str], split: str
+) -> list[Decision]:
+    """:func:`record_and_promote` each evaluated version (``versions``: model name -> version) by its
+    score on the primary test, the first of ``tests``, in the evaluate stage's ``metrics``: a detector
+    or the pipeline by its row's accuracy (every test's in a tag), the segmenter by its mask IoU."""
+    decisions = []
+    for name, version in versions.items():
+        row = EVALUATED_ROW.get(name)
+        score = metrics["segmentation_iou"] if row is None else metrics[tests[0]][row]
+        extra = {} if row is None else {f"accuracy_{test}": str(metrics[test][row]) for test in tests}
+        decisions.append(record_and_promote(client, name, version, score, f"{split}:{tests[0]}", extra))
+    return decisions
 
 
 def promote(client: MlflowClient, name: str, version: str) -> None:

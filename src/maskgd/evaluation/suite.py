@@ -1,0 +1,132 @@
+"""The evaluate stage's tests, each giving blocks of ``metrics/evaluate.json``: the image-wise and
+object-wise test parts (each, pooled, and pooled by table family, with the curves, confusion and
+pictures they feed), the background shift, the real frames and the multi-object scenes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from torch import nn
+
+from maskgd.data import DatasetError
+from maskgd.data.prepared import INDEX
+from maskgd.evaluation.methods import Methods, target_successes
+from maskgd.evaluation.parts import load_part, load_real_frames, view_ious
+from maskgd.evaluation.report import overlay_examples
+from maskgd.evaluation.scoring import angle_confusion, score_methods, scores_by_family, summarise, threshold_sweeps
+from maskgd.masks import mean_mask_iou
+from maskgd.pipeline import Pipeline, WholeView
+
+TESTS = ("image_wise", "object_wise")
+
+
+@dataclass
+class ScoredTests:
+    """What the test parts give: the ``tests`` there were, the first the primary one; ``metrics`` (a
+    block per test, ``segmentation_iou``, ``pooled_test`` and, where families are known,
+    ``pooled_test_by_family``); per test the threshold ``sweeps`` of Mask-GD and the whole-image
+    detector; the angle ``confusion`` rows; the ``overlays``' pictures; and the primary test's first
+    views (images, depths) to time the pipeline on once accuracy is done."""
+
+    tests: list[str]
+    metrics: dict
+    sweeps: dict[str, dict]
+    confusion: list[dict]
+    overlays: dict[str, np.ndarray]
+    timing_views: tuple[list, list]
+
+
+def score_test_parts(
+    methods: Methods,
+    prepared: Path,
+    segmented: Path,
+    families: dict[str, str],
+    seed: int,
+    overlays: int,
+    timing_views: int,
+) -> ScoredTests:
+    """Every method on each test part there is (``test_image_wise``, ``test_object_wise``), with the
+    segment stage's masks; ``families``: each sample's table family (empty where unknown); ``overlays``:
+    how many best and worst views of each test to draw."""
+    tests = [t for t in TESTS if (prepared / f"test_{t}" / INDEX).exists()]
+    metrics: dict = {}
+    pooled: dict[str, list] = {}
+    pooled_truths: list = []
+    pooled_families: list[str | None] = []
+    ious, sweeps, confusion, pictures = [], {}, [], {}
+    for test in tests:
+        part = load_part(prepared, segmented, f"test_{test}")
+        if test == tests[0]:
+            timed = part["images"][:timing_views], part["depths"][:timing_views]
+        predictions = methods.predict_all(part)
+        # A test of unseen objects: its interval resamples objects, not their views.
+        objects = [r.object_id for r in part["records"]] if test == "object_wise" else None
+        metrics[test] = score_methods(predictions, part["truths"], seed, objects)
+        if objects:
+            metrics[test]["objects"] = len(set(objects))
+        for key, values in predictions.items():
+            pooled.setdefault(key, []).extend(values)
+        pooled_truths += part["truths"]
+        ious += view_ious(part)
+        pooled_families += [families.get(r.sample_id) for r in part["records"]]
+        sweeps[test] = {key: threshold_sweeps(predictions[key], part["truths"]) for key in ("maskgd", "whole_image")}
+        confusion += angle_confusion(predictions["maskgd"], part["truths"], methods.angle_bins)
+        pictures |= overlay_examples(test, part, predictions["maskgd"], overlays)
+    metrics["segmentation_iou"] = round(float(np.mean(ious)), 4)
+    metrics["pooled_test"] = score_methods(pooled, pooled_truths, seed)
+    if families:
+        metrics["pooled_test_by_family"] = scores_by_family(pooled_families, pooled, pooled_truths, ious, seed)
+    return ScoredTests(tests, metrics, sweeps, confusion, pictures, timed)
+
+
+def score_background_shift(
+    methods: Methods, prepared: Path, segmented: Path, families: dict[str, str], seed: int, family: str
+) -> dict:
+    """Every method on the background-shift part (the test scenes on the held-out ``family``'s tables),
+    the segmenter's IoU there, and, where families are known, the same taken apart by the family each
+    scene was drawn on before the shift: like with like."""
+    part = load_part(prepared, segmented, "background_shift")
+    predictions = methods.predict_all(part)
+    ious = view_ious(part)
+    blocks = {
+        "background_shift": score_methods(predictions, part["truths"], seed) | {"family": family},
+        "segmentation_iou_background_shift": round(float(np.mean(ious)), 4),
+    }
+    if families:
+        original = [families.get(r.sample_id) for r in part["records"]]
+        blocks["background_shift_by_family"] = scores_by_family(original, predictions, part["truths"], ious, seed)
+    return blocks
+
+
+def score_real_frames(methods: Methods, frames: dict, pipeline: Pipeline, seed: int) -> dict:
+    """Every method, zero-shot, on the real frames ``frames`` names (``evaluate.real_frames``: path,
+    format, crop), framed for ``pipeline``'s view and masked by its segmenter; frames that cannot be
+    read are skipped, with the reason."""
+    try:
+        source = Path(frames["path"]).expanduser()
+        part = load_real_frames(source, frames["format"], frames["crop"], pipeline.view, pipeline.segmenter)
+    except (DatasetError, FileNotFoundError, ValueError) as error:
+        return {"skipped": f"{frames['path']}: {error}"}
+    objects = part["object_ids"]
+    return score_methods(methods.predict_all(part), part["truths"], seed, objects) | {
+        "segmentation_iou": mean_mask_iou(part["predicted_masks"], part["true_masks"]),
+        "path": frames["path"],
+        "crop": frames["crop"],
+        "objects": len(set(objects)),
+    }
+
+
+def score_multi_object(pipeline: Pipeline, whole_image: nn.Module, scenes: Path, top_k: int, seed: int) -> dict:
+    """The deployable ``pipeline`` on multi-object scenes, each object the target in turn, beside the
+    whole-image detector (in a pipeline that whitens nothing, looking as ``pipeline`` does) not told
+    the target and told it: its best detection, of its ``top_k``, centred on the named object."""
+    baseline = Pipeline(WholeView(), whole_image, pipeline.view, pipeline.angle_bins, turns=pipeline.turns)
+    results = {
+        "maskgd": target_successes(pipeline, scenes),
+        "whole_image": target_successes(baseline, scenes),
+        "whole_image_on_target": target_successes(baseline, scenes, on_target=True, top_k=top_k),
+    }
+    return summarise(results, seed) | {"targets": len(results["maskgd"])}
