@@ -36,14 +36,12 @@ import numpy as np
 import yaml
 
 from maskgd.augment import AppearanceConfig
-from maskgd.data.images import read_mask, read_rgb
-from maskgd.data.prepared import read_index, read_view, read_view_config
+from maskgd.data.prepared import read_view_config
 from maskgd.data.synthetic import SyntheticConfig, read_image_families
 from maskgd.data.synthetic.objects import make_object
-from maskgd.evaluation import load_real_frames, top1_predictions
-from maskgd.masks import mask_iou, mean_mask_iou, whiten
+from maskgd.evaluation import Methods, load_real_frames, predicted_part, read_part, view_ious, view_part
+from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
-from maskgd.segment import predict_masks
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
 from maskgd.training.run import TrainerConfig
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
@@ -117,10 +115,8 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
     figures: dict = {"fit_seconds": round(seconds, 1)}
     by_family: dict[str, list[float]] = {}
     for part in ("val", *TEST_PARTS, "background_shift"):
-        records = read_index(prepared / part)
-        views = [read_view(prepared / part, record) for record in records]
-        masks = predict_masks(network, [v.image for v in views], [v.depth for v in views])
-        ious = [mask_iou(mask, view.mask) for mask, view in zip(masks, views, strict=True)]
+        records, views = read_part(prepared / part)
+        ious = view_ious(predicted_part(views, network))
         figures[part] = round(float(np.mean(ious)), 4)
         if part in TEST_PARTS:
             for record, iou in zip(records, ious, strict=True):
@@ -160,16 +156,11 @@ def true_mask_accuracy(detector, params: dict, prepared: Path, parts, bins: int)
     """Top-1 accuracy on each part's views whitened with their true masks, per shape too."""
     config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
     figures = {}
+    methods = Methods(bins, maskgd=detector)
     for part in parts:
-        records = read_index(prepared / part)
-        images = [
-            whiten(
-                read_rgb(prepared / part / "images" / f"{r.key}.png"),
-                read_mask(prepared / part / "masks" / f"{r.key}.png"),
-            )
-            for r in records
-        ]
-        successes = image_successes(top1_predictions(detector, images, bins), [r.grasp_list for r in records])
+        records, views = read_part(prepared / part)
+        data = view_part(views)
+        successes = image_successes(methods.predict("maskgd_gt_mask", data), data["truths"])
         shapes = [make_object(config, int(r.object_id)).shape for r in records]
         figures[part] = {
             "accuracy": round(float(np.mean(successes)), 4),

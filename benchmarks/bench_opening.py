@@ -44,17 +44,17 @@ def main() -> None:
     results["views"] = {part: data["part"].count(part) for part in PARTS}
     # The baseline beside them, which has no mask to check against.
     whole = load_trained(GraspLitModule, models / "grasp_whole_image").model
-    right = image_successes(top1_predictions(whole, data["whole"], bins), data["truths"])
+    right = image_successes(top1_predictions(whole, data["images"], bins), data["truths"])
     results["whole_image"] = {"all": f"{int(np.sum(right))}/{len(right)}", "accuracy": round(float(np.mean(right)), 4)}
     print("whole_image", results["whole_image"], flush=True)
-    for masks in ("true", "predicted"):
+    for masks, images in (("true", "true_whitened"), ("predicted", "whitened")):
         memory = MemoisedDetector(module.model)  # the detector once a view; each setting re-scores
         for weight, margin, share in itertools.product(WEIGHTS, FINGER_MARGINS, JAW_SHARES):
             if weight == 0 and (margin, share) != (FINGER_MARGINS[0], JAW_SHARES[0]):
                 continue  # no check: one row
             check = OpeningCheck(memory, OpeningCheckConfig(weight, margin, share), bins)
             start = time.perf_counter()
-            predictions = top1_predictions(check, data[masks], bins)
+            predictions = top1_predictions(check, data[images], bins)
             seconds = time.perf_counter() - start
             right = image_successes(predictions, data["truths"])
             key = f"maskgd/{masks}/weight={weight}/finger_margin={margin}/jaw_share={share}"

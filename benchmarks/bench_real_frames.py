@@ -22,8 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from maskgd.baselines import principal_axis_grasp
-from maskgd.evaluation import load_real_frames, top1_predictions
+from maskgd.evaluation import Methods, load_real_frames
 from maskgd.grasp import Grasp, angle_difference, as_array
 from maskgd.metrics import MAX_ANGLE, MIN_JACCARD, jaccard_matrix
 from maskgd.models.opening import OpeningCheckConfig
@@ -70,12 +69,8 @@ def main() -> None:
     # A relative path is the evaluate stage's, which runs in the project.
     source = (project / Path(frames["path"]).expanduser()).resolve()
     data = load_real_frames(source, frames["format"], frames["crop"], pipeline.view, pipeline.segmenter)
-    predictions = {
-        "maskgd": top1_predictions(pipeline.detect, data["whitened"], bins),
-        "maskgd_gt_mask": top1_predictions(pipeline.detect, data["true_whitened"], bins),
-        "whole_image": top1_predictions(whole, data["images"], bins),
-        "heuristic_gt_mask": [principal_axis_grasp(m, **stage["heuristic"]) for m in data["true_masks"]],
-    }
+    methods = Methods(bins, pipeline.detect, whole, stage["heuristic"])
+    predictions = methods.predict_all(data, ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic_gt_mask"))
     rows = []
     for i, truths in enumerate(data["truths"]):
         array = as_array(truths)

@@ -25,12 +25,9 @@ import torch
 import yaml
 
 from maskgd.data.images import to_tensor
-from maskgd.data.prepared import read_index, read_view
-from maskgd.evaluation import MemoisedDetector, top1_predictions
-from maskgd.masks import whiten
+from maskgd.evaluation import MemoisedDetector, Methods, predicted_part, read_part
 from maskgd.metrics import image_successes
 from maskgd.models.turns import QuarterTurnEnsemble
-from maskgd.segment import predict_masks
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
@@ -39,6 +36,8 @@ from common import REPO, clone_env, context
 
 PARTS = ("val", "test_image_wise", "test_object_wise", "background_shift")
 PROPOSALS = (30, 10, 5)
+# The method table's rows scored here, each by its label in the output: detector/views.
+LABELS = {"maskgd": "maskgd/predicted", "maskgd_gt_mask": "maskgd/true", "whole_image": "whole_image/whole"}
 
 
 def make_world(world: Path, seed: int) -> Path:
@@ -55,17 +54,14 @@ def make_world(world: Path, seed: int) -> Path:
 
 
 def views_of(prepared: Path, segmenter) -> dict[str, list]:
-    """Each part's whitened views (true and predicted masks), original views and grasps."""
-    data: dict[str, list] = {"true": [], "predicted": [], "whole": [], "truths": [], "part": []}
+    """Every part's views as one part (:func:`maskgd.evaluation.predicted_part`: the segmenter's masks
+    predicted here), with each view's ``part``."""
+    data: dict[str, list] = {"part": []}
     for part in PARTS:
-        records = read_index(prepared / part)
-        views = [read_view(prepared / part, record) for record in records]
-        masks = predict_masks(segmenter, [v.image for v in views], [v.depth for v in views])
-        data["true"] += [whiten(v.image, v.mask) for v in views]
-        data["predicted"] += [whiten(v.image, m) for v, m in zip(views, masks, strict=True)]
-        data["whole"] += [v.image for v in views]
-        data["truths"] += [r.grasp_list for r in records]
-        data["part"] += [part] * len(records)
+        _, views = read_part(prepared / part)
+        for key, values in predicted_part(views, segmenter).items():
+            data.setdefault(key, []).extend(values)
+        data["part"] += [part] * len(views)
     return data
 
 
@@ -102,20 +98,19 @@ def main() -> None:
     detectors = {name: module.model for name, module in modules.items()}
     bins = modules["maskgd"].config.angle_bins
     data = views_of(prepared, segmenter)
-    rows = {("maskgd", "true"), ("maskgd", "predicted"), ("whole_image", "whole")}
     results: dict = {"context": context(), "world": str(args.world), "seed": args.seed, "views": {}}
     for part in PARTS:
         results["views"][part] = data["part"].count(part)
     for proposals in PROPOSALS:
         for detector in detectors.values():  # what DetectorConfig.rpn_post_nms_top_n_test sets
             detector.rpn._post_nms_top_n["testing"] = proposals
-        for name, images in sorted(rows):
+        for row, label in LABELS.items():
             # One memory per row: each count of looks reuses the looks of the smaller ones.
-            memory = MemoisedDetector(detectors[name])
+            memories = {name: MemoisedDetector(detector) for name, detector in detectors.items()}
             for turns in range(1, 5):
-                predictions = top1_predictions(QuarterTurnEnsemble(memory, turns, bins), data[images], bins)
-                right = image_successes(predictions, data["truths"])
-                key = f"{name}/{images}/proposals={proposals}/turns={turns}"
+                looks = {name: QuarterTurnEnsemble(memory, turns, bins) for name, memory in memories.items()}
+                right = image_successes(Methods(bins, **looks).predict(row, data), data["truths"])
+                key = f"{label}/proposals={proposals}/turns={turns}"
                 results[key] = {
                     "all": f"{int(np.sum(right))}/{len(right)}",
                     "accuracy": round(float(np.mean(right)), 4),
@@ -124,7 +119,7 @@ def main() -> None:
                 print(key, results[key], flush=True)
         for turns in (1, 4):
             results[f"ms_per_view/proposals={proposals}/turns={turns}"] = ms_per_view(
-                detectors["maskgd"], data["true"][:64], turns, bins
+                detectors["maskgd"], data["true_whitened"][:64], turns, bins
             )
     print(json.dumps(results, indent=1))
 
