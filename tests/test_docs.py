@@ -7,7 +7,7 @@ import importlib.util
 import json
 import shutil
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import cv2
@@ -190,4 +190,42 @@ def test_the_picture_of_a_project_and_a_real_frame(pipeline, synthetic_root, jac
     assert picture.shape == (180 + draw_picture.CAPTION, 2 * 180 + 4, 3)
     out = draw_picture.write_jpeg(picture, tmp_path / "images" / "predictions.jpg")
     assert cv2.imread(str(out)).shape == picture.shape
+    assert out.stat().st_size < 300 * 1024
+
+
+def test_the_picture_command_on_a_trained_projects_checkpoints(synthetic_root, jacquard_root, tmp_path):
+    """`python docs/draw_picture.py --project P` as the README's picture is made: the project's checkpoints,
+    looking as its params.yaml evaluates them, on its first object-wise test frame and the first real frame."""
+    from maskgd.training.grasping import GraspLitModule
+    from maskgd.training.segmentation import SegmenterLitModule
+    from test_detector import TINY
+    from test_predict import TINY_SEGMENTER, one_step_checkpoint
+
+    project = tmp_path / "project"
+    image = torch.rand(3, 64, 64)
+    target = {"boxes": torch.tensor([[10.0, 20, 40, 30]]), "labels": torch.tensor([4])}
+    for stage, module, batch in [
+        ("grasp", GraspLitModule(model=TINY, view=asdict(VIEW)), ([image], [target], [0])),
+        ("segmenter", SegmenterLitModule(model=TINY_SEGMENTER), (image[None], torch.ones(1, 1, 64, 64))),
+    ]:
+        (project / "models" / stage).mkdir(parents=True)
+        one_step_checkpoint(module, batch, project / "models" / stage / "best.ckpt")
+    (project / "params.yaml").write_text(
+        "datasets: {synthetic: {format: cornell}}\n"
+        "evaluate: {turns: 2, opening_check: {weight: 0.2, finger_margin: 3, jaw_share: 0.5}}\n"
+    )
+    (project / "data" / "raw").mkdir(parents=True)
+    (project / "data" / "raw" / "synthetic").symlink_to(synthetic_root)
+    ids = sorted(p.name[3:7] for p in synthetic_root.rglob("pcd*r.png"))
+    split = Split("joint", 0, 5, 0, ids[:8], ids[8:9], {"image_wise": ids[9:10], "object_wise": ids[10:]})
+    (project / "data" / "splits" / "synthetic").mkdir(parents=True)
+    (project / "data" / "splits" / "synthetic" / "split.json").write_text(split.to_json())
+
+    pipeline = draw_picture.project_pipeline(project)
+    assert pipeline.turns == 2 and pipeline.opening.weight == 0.2
+    out = tmp_path / "predictions.jpg"
+    args = ["--project", str(project), "--jacquard", str(jacquard_root), "--out", str(out)]
+    assert draw_picture.main(args) == 0
+    picture = cv2.imread(str(out))
+    assert picture.shape == (draw_picture.PANEL + draw_picture.CAPTION, 2 * draw_picture.PANEL + 4, 3)
     assert out.stat().st_size < 300 * 1024
