@@ -21,7 +21,7 @@ import numpy as np
 
 from maskgd.data.images import check_same_size, read_depth, read_mask, read_rgb
 from maskgd.data.labelme import read_labelme_mask
-from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry, Skipped
+from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, corners_from_array
 
 IMAGE_SHAPE = (480, 640)
@@ -219,16 +219,11 @@ def read_cornell(root: Path, strict: bool = False) -> GraspDataset:
             if not grasps:
                 raise DatasetError(f"{folder / f'pcd{image_id}cpos.txt'}: no usable positive rectangle")
         except DatasetError as error:
-            if strict:
-                raise
-            dataset.skipped.append(Skipped(rgb_path, str(error)))
+            dataset.skip(rgb_path, error, strict)
             continue
         dataset.dropped_rectangles += dropped + dropped_negatives
         if z_files and image_id not in object_of:
-            message = f"{rgb_path}: image {image_id} is missing from {z_files[0]}"
-            if strict:
-                raise DatasetError(message)
-            dataset.skipped.append(Skipped(rgb_path, message))
+            dataset.skip(rgb_path, DatasetError(f"{rgb_path}: image {image_id} is missing from {z_files[0]}"), strict)
             continue
         background_name = background_of.get(image_id)
         dataset.entries.append(

@@ -23,7 +23,7 @@ import json
 from pathlib import Path
 
 from maskgd.data.cornell import first_existing, load_sample, read_rectangles
-from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry, Skipped
+from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry
 from maskgd.grasp import Grasp
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -87,9 +87,7 @@ def read_frames(root: Path, strict: bool = False) -> GraspDataset:
                 raise DatasetError(f"{grasp_path}: no usable grasp")
             object_name = _object_name(drawing) if drawing else None
         except DatasetError as error:
-            if strict:
-                raise
-            dataset.skipped.append(Skipped(image, str(error)))
+            dataset.skip(image, error, strict)
             continue
         frame_id = str(stem.relative_to(root)).replace("/", "_")
         unnamed += object_name is None

@@ -16,7 +16,7 @@ import re
 from pathlib import Path
 
 from maskgd.data.cornell import load_sample
-from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry, Skipped
+from maskgd.data.sample import DatasetError, GraspDataset, SampleEntry
 from maskgd.grasp import Grasp
 
 _SCENE = re.compile(r"^(\d+)_(.+)_RGB\.png$")
@@ -69,9 +69,7 @@ def read_jacquard(root: Path, strict: bool = False) -> GraspDataset:
             if not grasps:
                 raise DatasetError(f"{grasp_path}: no usable grasp")
         except DatasetError as error:
-            if strict:
-                raise
-            dataset.skipped.append(Skipped(rgb_path, str(error)))
+            dataset.skip(rgb_path, error, strict)
             continue
         dataset.dropped_rectangles += dropped
         depth_path = next(

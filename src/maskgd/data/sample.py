@@ -77,6 +77,12 @@ class GraspDataset(Sequence[Sample]):
     def __len__(self) -> int:
         return len(self.entries)
 
+    def skip(self, path: Path, error: DatasetError, strict: bool) -> None:
+        """Record the sample at ``path`` as skipped for ``error``; with ``strict``, raise it instead."""
+        if strict:
+            raise error
+        self.skipped.append(Skipped(path, str(error)))
+
     def __getitem__(self, index: int) -> Sample:  # type: ignore[override]
         return self.load(self.entries[index])
 
