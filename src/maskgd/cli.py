@@ -38,6 +38,7 @@ def _inspect(args: argparse.Namespace) -> int:
 
 
 def _models(args: argparse.Namespace) -> int:
+    # MLflow (seconds to import) only for the commands that use it, not for synthesize or inspect.
     from maskgd.registry import describe
     from maskgd.tracking import use_store
 
@@ -55,6 +56,7 @@ def _models(args: argparse.Namespace) -> int:
 
 
 def _promote(args: argparse.Namespace) -> int:
+    # MLflow (seconds to import) only for the commands that use it, not for synthesize or inspect.
     from maskgd.registry import RegistryError, promote
     from maskgd.tracking import use_store
 
@@ -68,6 +70,7 @@ def _promote(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
+    # torch, Lightning and MLflow (seconds to import) only for the command that runs the models.
     from maskgd.data.images import read_depth, read_rgb, write_rgb
     from maskgd.overlays import draw_prediction
     from maskgd.pipeline import PipelineError, crop_for_scale, load_pipeline, parse_crop, parse_target

@@ -77,7 +77,7 @@ def resolve_parent(init_from: str | None, client: RegistryClient | None = None) 
     if match:
         if client is None:
             raise ParentError(f"init_from {init_from!r}: a registry URI needs the project's MLflow store")
-        from mlflow.exceptions import MlflowException
+        from mlflow.exceptions import MlflowException  # only for a registry URI (see RegistryClient)
 
         name, alias, version = match["name"], match["alias"], match["version"]
         try:
