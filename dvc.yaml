@@ -142,6 +142,7 @@ stages:
       - models/parents/grasp.json
       - src/maskgd/lineage.py
       - src/maskgd/models/detector.py
+      - src/maskgd/prediction.py  # the detector's ScoredGrasp
       - src/maskgd/training
       - data/prepared/${dataset}
       - data/segmented/${dataset}
@@ -162,6 +163,7 @@ stages:
       - models/parents/grasp_whole_image.json
       - src/maskgd/lineage.py
       - src/maskgd/models/detector.py
+      - src/maskgd/prediction.py  # the detector's ScoredGrasp
       - src/maskgd/training
       - data/prepared/${dataset}
     params:

@@ -18,9 +18,10 @@ from torch import nn
 
 from maskgd.augment import ViewConfig
 from maskgd.grasp import Grasp
-from maskgd.models.detector import DetectorConfig, ScoredGrasp, build_detector
+from maskgd.models.detector import DetectorConfig, build_detector
 from maskgd.overlays import JAW_COLOUR, PREDICTED_COLOUR
 from maskgd.pipeline import Pipeline
+from maskgd.prediction import ScoredGrasp
 from maskgd.splits import Split
 
 REPO = Path(__file__).resolve().parents[1]

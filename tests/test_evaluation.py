@@ -26,8 +26,7 @@ from maskgd.evaluation import (
 )
 from maskgd.grasp import Grasp, encode_angle
 from maskgd.metrics import bootstrap_interval
-from maskgd.models.detector import ScoredGrasp
-from maskgd.prediction import DetectedObject, Prediction
+from maskgd.prediction import DetectedObject, Prediction, ScoredGrasp
 
 TRUTHS = [[Grasp(50 + 10 * i, 60, 10.0 * i - 40, 30, 14)] for i in range(8)]
 

@@ -31,11 +31,11 @@ from torch import nn
 from maskgd.augment import Framing, ViewConfig, view_image
 from maskgd.data.images import to_tensor
 from maskgd.masks import whiten
-from maskgd.models.detector import ScoredGrasp, decode_detections
+from maskgd.models.detector import decode_detections
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter
 from maskgd.models.turns import QuarterTurnEnsemble
-from maskgd.prediction import DetectedObject, Prediction
+from maskgd.prediction import DetectedObject, Prediction, ScoredGrasp
 from maskgd.segment import predict_masks, reads_height
 from maskgd.tracking import use_store
 from maskgd.training.grasping import GraspLitModule

@@ -11,7 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maskgd.models.detector import ScoredGrasp
+from maskgd.grasp import Grasp
+
+
+@dataclass(frozen=True)
+class ScoredGrasp:
+    """A grasp and the detector's score for it (higher is better)."""
+
+    grasp: Grasp
+    score: float
 
 
 @dataclass(frozen=True)

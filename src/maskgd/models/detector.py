@@ -35,6 +35,7 @@ from torchvision.ops.misc import FrozenBatchNorm2d
 
 from maskgd.grasp import DEFAULT_ANGLE_BINS, Grasp, from_detections
 from maskgd.models.weights import apply_weights, load_weights, names_weights
+from maskgd.prediction import ScoredGrasp
 
 # How a proposal's class probabilities become detections (see CredibleGraspHeads).
 SCORINGS = ("angle_class", "proposal")
@@ -195,12 +196,6 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
     # Channels-last convolutions: 8-14% faster training steps on this project's CPUs (oneDNN), and
     # what tensor cores want on a GPU.
     return model.to(memory_format=torch.channels_last)
-
-
-@dataclass(frozen=True)
-class ScoredGrasp:
-    grasp: Grasp
-    score: float
 
 
 def top1(detections: list[dict[str, torch.Tensor]], bins: int = DEFAULT_ANGLE_BINS) -> list[Grasp | None]:
