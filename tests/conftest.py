@@ -99,8 +99,8 @@ def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
 
 
 def make_project(copy: Path, workers: int = 1) -> Path:
-    """A git + DVC copy of the repository's tracked files at ``copy``, with tiny parameters and
-    ``workers`` processes in each data stage."""
+    """A git + DVC copy of the repository's tracked files at ``copy``, with tiny parameters (the
+    training tests' views) and ``workers`` processes in each data stage."""
     tracked = subprocess.run(
         ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
         cwd=REPO,
@@ -120,6 +120,7 @@ def make_project(copy: Path, workers: int = 1) -> Path:
     params["evaluate"]["real_frames"]["path"] = str(JACQUARD_SAMPLES)
     params["mask_label"]["workers"] = params["augment"]["workers"] = workers
     params["augment"]["copies"] = 2
+    params["augment"]["size"] = TINY_TRAINING["augment.size"]
     params["split"]["multi_object_scenes"] = 2
     (copy / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     run(["git", "init", "-q"], copy)
@@ -128,9 +129,20 @@ def make_project(copy: Path, workers: int = 1) -> Path:
     return copy
 
 
+@pytest.fixture(scope="session")
+def data_project(tmp_path_factory) -> Path:
+    """The tiny project with its data stages run (`dvc repro augment`), once per test run: tests read
+    it as it is and change only copies of it (``project``), since a build costs a minute or more."""
+    project = make_project(tmp_path_factory.mktemp("data_project") / "project")
+    dvc(project, "repro", "augment")
+    return project
+
+
 @pytest.fixture
-def project(tmp_path) -> Path:
-    return make_project(tmp_path / "project")
+def project(data_project, tmp_path) -> Path:
+    """A copy of ``data_project`` to change: its git history, dvc.lock and DVC cache come along, so
+    only what a test changes runs again."""
+    return Path(shutil.copytree(data_project, tmp_path / "project", symlinks=True))
 
 
 def dvc(project: Path, *args: str) -> str:

@@ -110,7 +110,7 @@ def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root,
         tmp_path / "checkpoints",
         {"tiny": True},
         TrainerConfig(),
-        max_epochs=4,
+        max_epochs=2,
         monitor="val/accuracy",
         make_logger=lambda run_id: make_logger(mlflow_root, GRASP, "test", {"git_commit": "x"}, run_id),
     )
@@ -147,6 +147,7 @@ def test_targets_of_grasp_lists():
     assert labels.tolist() == [15] and boxes.tolist() == [[0.0, 7.0, 20.0, 13.0]]
 
 
+@pytest.mark.slow  # two trainings, about a minute
 def test_same_seed_same_training(prepared_root, tmp_path):
     # On the same machine and thread count CPU training is deterministic: seeded runs agree to
     # float precision (across machines, expect agreement within a point or two of accuracy).

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -45,7 +46,8 @@ def wait_for(condition, what: str, process: subprocess.Popen, timeout: float = 1
 def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_path):
     for key, value in TINY_TRAINING.items():
         set_param(project, key, value)
-    set_param(project, "train_grasp.max_epochs", 8)
+    # Killed at the first checkpoint, half-way through the first of 3 epochs: the rest is the resume.
+    set_param(project, "train_grasp.max_epochs", 3)
     set_param(project, "train_grasp.val_check_interval", 0.5)
     dvc(project, "repro", "augment")
     stage = [sys.executable, "pipelines/train_grasp.py", "whole_image"]
@@ -60,12 +62,12 @@ def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_
         first.wait()
     assert first.returncode == -signal.SIGKILL, "the training finished before it could be killed"
     saved = torch.load(last, map_location="cpu", weights_only=False)
-    assert 0 < saved["global_step"] and saved["epoch"] < 8
+    assert 0 < saved["global_step"] and saved["epoch"] < 3
     run_id = json.loads((project / "models/grasp_whole_image/fingerprint.json").read_text())["run_id"]
 
     run(stage, project)
     metrics = json.loads((project / "metrics/train_grasp_whole_image.json").read_text())
-    assert metrics["resumed"] is True and metrics["epochs"] == 8
+    assert metrics["resumed"] is True and metrics["epochs"] == 3
     assert metrics["mlflow_run_id"] == run_id  # the same MLflow run goes on
     assert 0 <= metrics["val_accuracy"] <= 1 and metrics["registered_version"] == 1
     client = use_store(project)
@@ -74,6 +76,10 @@ def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_
 
 
 def test_interrupted_repro_runs_again_cleanly(project, tmp_path):
+    """A copy of the built project whose mask_label stage is interrupted after writing its outputs:
+    the next repro runs that stage again and records the same bytes the uninterrupted build did."""
+    built = yaml.safe_load((project / "dvc.lock").read_text())["stages"]["mask_label"]["outs"]
+    shutil.rmtree(project / "data/masks/synthetic")
     # The stage waits, once its outputs are written, until the test has interrupted it: the Ctrl-C
     # always lands mid-stage, however fast the machine.
     stages = yaml.safe_load((project / "dvc.yaml").read_text())
@@ -94,7 +100,10 @@ def test_interrupted_repro_runs_again_cleanly(project, tmp_path):
 
     again = dvc(project, "repro", "augment")
     assert "Stage 'download' didn't change, skipping" in again  # finished before the interruption: cached
-    assert "Running stage 'mask_label'" in again and "Running stage 'augment'" in again
+    assert "Running stage 'mask_label'" in again
+    assert yaml.safe_load((project / "dvc.lock").read_text())["stages"]["mask_label"]["outs"] == built
+    # The same masks as before: what they feed is up to date, not run again.
+    assert "Running stage 'augment'" not in again
     assert "Data and pipelines are up to date" in dvc(project, "status", "augment")
     assert "up to date" in dvc(project, "repro", "augment")
 

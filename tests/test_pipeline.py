@@ -13,6 +13,7 @@ import torch
 import yaml
 
 from maskgd.baselines import principal_axis_grasp
+from maskgd.cli import main as cli
 from maskgd.data import read_dataset
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
@@ -30,28 +31,33 @@ from maskgd.training.segmentation import SegmenterLitModule
 from conftest import JACQUARD_SAMPLES, REPO, TINY_TRAINING, dvc, run, set_param, write_frame
 
 
-def test_repro_builds_every_data_stage_and_reruns_only_what_changed(project):
-    dvc(project, "repro", "augment")
-    manifest = json.loads((project / "data/raw/synthetic.manifest.json").read_text())
+def test_repro_builds_every_data_stage(data_project):
+    manifest = json.loads((data_project / "data/raw/synthetic.manifest.json").read_text())
     assert manifest["samples"] == 10 and manifest["objects"] == 5
-    quality = json.loads((project / "metrics/mask_label.json").read_text())
+    quality = json.loads((data_project / "metrics/mask_label.json").read_text())
     assert quality["measured"] == 10 and quality["mean_iou"] >= 0.9
-    split = json.loads((project / "data/splits/synthetic/split.json").read_text())
+    split = json.loads((data_project / "data/splits/synthetic/split.json").read_text())
     assert split["protocol"] == "joint" and split["test"]["object_wise"] and split["train"]
-    shifted = sorted(p.name for p in (project / "data/splits/synthetic/background_shift").rglob("pcd*r.png"))
+    shifted = sorted(p.name for p in (data_project / "data/splits/synthetic/background_shift").rglob("pcd*r.png"))
     assert shifted == sorted(f"pcd{int(i):04d}r.png" for ids in split["test"].values() for i in ids)
     # No training or validation frame stands on the held-out family; every shifted one does.
-    params = yaml.safe_load((project / "params.yaml").read_text())
+    params = yaml.safe_load((data_project / "params.yaml").read_text())
     held_out = params["split"]["background_shift"]
     trained_on = params["datasets"]["synthetic"]["synthetic"]["backgrounds"]
     assert held_out not in trained_on
-    families = read_image_families(project / "data/raw/synthetic")
+    families = read_image_families(data_project / "data/raw/synthetic")
     assert {families[i] for i in split["train"] + split["val"]} <= set(trained_on)
-    assert set(read_image_families(project / "data/splits/synthetic/background_shift").values()) == {held_out}
-    assert len(list((project / "data/splits/synthetic/multi_object").rglob("pcd*objects.json"))) == 2
-    train = json.loads((project / "data/prepared/synthetic/train/index.json").read_text())
+    shifted_families = read_image_families(data_project / "data/splits/synthetic/background_shift")
+    assert set(shifted_families.values()) == {held_out}
+    assert len(list((data_project / "data/splits/synthetic/multi_object").rglob("pcd*objects.json"))) == 2
+    train = json.loads((data_project / "data/prepared/synthetic/train/index.json").read_text())
     assert len(train) == 2 * len(split["train"])
 
+
+def test_repro_reruns_only_what_changed(project):
+    """In a copy of the built project: nothing runs again until a parameter changes, then only the
+    stage that reads it."""
+    split = json.loads((project / "data/splits/synthetic/split.json").read_text())
     assert "didn't change" in dvc(project, "repro", "augment")
     assert not any("Running stage" in line for line in dvc(project, "repro", "augment").splitlines())
     set_param(project, "augment.copies", 3)
@@ -145,14 +151,14 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
         images += sorted(JACQUARD_SAMPLES.rglob("*_RGB.png"))[:2]
     # The default segmenter reads height above the table: each frame's depth map beside it.
     depths = [p.with_name(p.name.replace("r.png", "d.tiff").replace("_RGB.png", "_perfect_depth.tiff")) for p in images]
-    maskgd = [str(Path(sys.executable).parent / "maskgd"), "predict", *map(str, images), "--root", str(project)]
-    maskgd += ["--depth", *map(str, depths)]
-    run([*maskgd, "--out", str(tmp_path / "grasps.json"), "--overlay", str(tmp_path / "overlays")], project)
+    # In this process (a fresh one pays 20 s of imports here); the slow lane runs the `maskgd` console script.
+    predict = ["predict", *map(str, images), "--root", str(project), "--depth", *map(str, depths)]
+    assert cli([*predict, "--out", str(tmp_path / "grasps.json"), "--overlay", str(tmp_path / "overlays")]) == 0
     answers = json.loads((tmp_path / "grasps.json").read_text())["images"]
     assert [a["image"] for a in answers] == [str(p) for p in images] and not any("error" in a for a in answers)
     assert len(list((tmp_path / "overlays").glob("*_grasps.png"))) == len(images)
     # The checkpoint folder gives the same pipeline as the registered bundle.
-    run([*maskgd, "--model", str(project / "models"), "--out", str(tmp_path / "from_checkpoints.json")], project)
+    assert cli([*predict, "--model", str(project / "models"), "--out", str(tmp_path / "from_checkpoints.json")]) == 0
     again = json.loads((tmp_path / "from_checkpoints.json").read_text())["images"]
     assert [a["objects"] for a in again] == [a["objects"] for a in answers]
 

@@ -22,11 +22,11 @@ def stage_outputs(project) -> dict[str, dict[str, str]]:
     return {stage: {out["path"]: out["md5"] for out in lock[stage]["outs"]} for stage in DATA_STAGES}
 
 
-def test_data_stages_write_the_same_bytes_with_one_or_two_workers(tmp_path):
-    projects = [make_project(tmp_path / f"workers{n}", workers=n) for n in (1, 2)]
-    for project in projects:
-        dvc(project, "repro", "augment")
-    one, two = (stage_outputs(project) for project in projects)
+@pytest.mark.slow  # a second build of the data stages; the generator's own worker test is in the default lane
+def test_data_stages_write_the_same_bytes_with_one_or_two_workers(data_project, tmp_path):
+    two_workers = make_project(tmp_path / "workers2", workers=2)
+    dvc(two_workers, "repro", "augment")
+    one, two = stage_outputs(data_project), stage_outputs(two_workers)  # the shared build has one
     assert one == two
     assert all(one[stage] for stage in DATA_STAGES)  # every stage has outputs to compare
 
