@@ -1,4 +1,4 @@
-# The two commands of the README's quick start: `make repro` and `make test`.
+# The two commands of the README's quick start: `make repro` and `make test` (`make test-slow` is CI's second lane).
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -8,7 +8,7 @@ export MLFLOW_DISABLE_TELEMETRY := true
 
 BENCH_CLONE := /tmp/maskgd-benchmark-clone
 
-.PHONY: setup repro test lint benchmarks
+.PHONY: setup repro test test-slow benchmarks
 
 setup: $(STAMP)
 
@@ -22,8 +22,12 @@ repro: setup
 	dvc repro
 
 test: setup
-	ruff check src pipelines tests benchmarks
+	ruff check src pipelines tests benchmarks docs
 	pytest
+
+# The slow lane: the longer end-to-end runs that `make test` leaves out (CI runs both lanes).
+test-slow: setup
+	pytest -m slow
 
 # The figures of docs/benchmarks.md, each script the one its section names. The data-stage, metric, precision,
 # detector-step and inference benchmarks use this checkout (its models after `make repro`); bench_repro.py times
