@@ -1,21 +1,21 @@
 """One training step of the grasp detector, as the train_grasp stage takes it, and where its time goes.
 
-Builds the detector of params.yaml's ``train_grasp.model`` twice: once with torchvision's values of
-the two knobs that cost most on a CPU (2,000 anchors into the proposal network's NMS, RoIAlign at
-2 x 2 samples per bin), once with the cheaper ones (1,000 anchors, 1 sample per bin), and times bf16-autocast
-training steps (forward, backward, the stage's AdamW) of one batch of the stage's size on both,
-alternating, so that the machine's drift falls on both alike; then one AdamW step, fused (as the
-stages take it) and PyTorch's default per-tensor loop; then the PyTorch profiler's self time of
-NMS, RoIAlign's backward and the convolutions, per step. The inputs are fixed random views with
-grasp-sized boxes: the time of a step does not depend on what the image shows, only on how many
-proposals survive NMS, which is highest for an untrained network like this one.
+Builds the detector of params.yaml's ``train_grasp.model`` once as it stands and once per variant
+given with ``--variant KEY=VALUE[,KEY=VALUE...]`` (model keys; ``anchor_sizes`` as ``16/32/64``),
+and times training steps (forward, backward, the stage's fused AdamW) of one batch of the stage's size
+on each, in the precision the stage resolves on this machine (``trainer.precision``), alternating, so
+that the machine's drift falls on all alike; then the PyTorch profiler's self time per step of NMS,
+RoIAlign's backward, the convolutions and the backbone's share. The inputs are fixed random views of
+the augment stage's size with grasp-sized boxes: a step's time does not depend on what the image
+shows, only on how many proposals survive NMS, which is highest for an untrained network like this.
 
-    python benchmarks/bench_detector_step.py [--steps 20]
+    python benchmarks/bench_detector_step.py --variant image_size=160,anchor_sizes=10/20/40 [--steps 20]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
 import time
@@ -26,12 +26,10 @@ import yaml
 from torch.profiler import ProfilerActivity, profile
 
 from maskgd.training.grasping import GraspLitModule
-from maskgd.training.run import adamw
+from maskgd.training.run import TrainerConfig, adamw
 
 from common import REPO, context
 
-TORCHVISION_KNOBS = {"rpn_pre_nms_top_n_train": 2000, "roi_sampling_ratio": 2}
-CHEAPER_KNOBS = {"rpn_pre_nms_top_n_train": 1000, "roi_sampling_ratio": 1}
 PROFILED = {"nms": "torchvision::nms", "roi_align_backward": "torchvision::_roi_align_backward"}
 
 
@@ -50,15 +48,26 @@ def batch(size: int, view: int, seed: int = 0) -> tuple[list[torch.Tensor], list
     return images, targets
 
 
+def parse_variant(text: str) -> dict:
+    """``image_size=160,anchor_sizes=10/20/40`` -> ``{"image_size": 160, "anchor_sizes": [10, 20, 40]}``."""
+    variant = {}
+    for item in text.split(","):
+        key, value = item.split("=", 1)
+        variant[key] = [yaml.safe_load(v) for v in value.split("/")] if "/" in value else yaml.safe_load(value)
+    return variant
+
+
 class Stepper:
-    def __init__(self, model_params: dict, lr: float) -> None:
+    def __init__(self, model_params: dict, lr: float, bf16: bool) -> None:
         torch.manual_seed(0)
         self.module = GraspLitModule(model=model_params).train()
         self.optimizer = adamw(self.module.parameters(), lr, weight_decay=1e-4)
+        self.bf16 = bf16
 
     def __call__(self, images, targets) -> None:
         torch.manual_seed(1)  # the same anchors and RoIs sampled every step
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        autocast = torch.autocast("cpu", dtype=torch.bfloat16) if self.bf16 else contextlib.nullcontext()
+        with autocast:
             loss = sum(self.module.model(images, targets).values())
         self.optimizer.zero_grad()
         loss.backward()
@@ -76,31 +85,21 @@ def profiled_ms(stepper: Stepper, images, targets, steps: int) -> dict[str, floa
     return {name: round(ms, 1) for name, ms in shares.items()}
 
 
-def optimizer_step_ms(parameters: list[torch.Tensor], fused: bool, steps: int) -> float:
-    """The median time of one AdamW step over ``parameters`` (their gradients set), fused or
-    PyTorch's default per-tensor loop."""
-    optimizer = torch.optim.AdamW(parameters, 1e-3, weight_decay=1e-4, fused=fused or None)
-    times = []
-    for index in range(steps + 3):
-        start = time.perf_counter()
-        optimizer.step()
-        if index >= 3:
-            times.append(time.perf_counter() - start)
-    return round(1000 * statistics.median(times), 1)
-
-
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--variant", action="append", default=[], type=parse_variant)
     parser.add_argument("--steps", type=int, default=20)
     args = parser.parse_args()
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     stage = params["train_grasp"]
+    precision = TrainerConfig(**params["trainer"]).on_this_machine().precision
     view = params["augment"]["size"]
-    configurations = {
-        "torchvision's: pre-NMS 2000, sampling ratio 2": stage["model"] | TORCHVISION_KNOBS,
-        "pre-NMS 1000, sampling ratio 1": stage["model"] | CHEAPER_KNOBS,
+    configurations = {"params.yaml": stage["model"]}
+    for variant in args.variant:
+        configurations[json.dumps(variant)] = stage["model"] | variant
+    steppers = {
+        name: Stepper(model, stage["lr"], bf16=precision.startswith("bf16")) for name, model in configurations.items()
     }
-    steppers = {name: Stepper(model, stage["lr"]) for name, model in configurations.items()}
     images, targets = batch(stage["batch_size"], view)
     times = defaultdict(list)
     for round_index in range(args.steps + 3):  # three warm-up rounds
@@ -112,28 +111,20 @@ def main() -> None:
     results = {
         name: {
             "median_step_ms": round(1000 * statistics.median(times[name]), 1),
-            "profiler_self_ms_per_step": profiled_ms(stepper, images, targets, steps=8),
-            **{key: configurations[name][key] for key in CHEAPER_KNOBS},
+            "profiler_self_ms_per_step": profiled_ms(stepper, images, targets, steps=5),
         }
         for name, stepper in steppers.items()
-    }
-    parameters = [p.detach().clone() for p in next(iter(steppers.values())).module.parameters()]
-    for parameter in parameters:
-        parameter.grad = torch.randn_like(parameter)
-    optimizer_ms = {
-        "adamw_default_loop": optimizer_step_ms(parameters, fused=False, steps=args.steps),
-        "adamw_fused (the stages')": optimizer_step_ms(parameters, fused=True, steps=args.steps),
     }
     print(
         json.dumps(
             {
-                "benchmark": "grasp detector training step (bf16 autocast, CPU)",
+                "benchmark": "grasp detector training step (CPU)",
                 **context(),
+                "precision": precision,
                 "batch": stage["batch_size"],
                 "view_px": view,
                 "steps_timed": args.steps,
                 "results": results,
-                "optimizer_step_ms": optimizer_ms,
             },
             indent=2,
         )
