@@ -65,6 +65,12 @@ def with_interval(block: dict, method: str, bold: bool = False) -> str:
     return f"{figure} ({pct(low_high[0])}-{pct(low_high[1])})" if low_high else figure
 
 
+def with_difference(difference: list[float]) -> str:
+    """``+38.8 (+27.5 to +50.0)``: a paired difference ``[difference, low, high]`` in points."""
+    value, low, high = (100 * v for v in difference)
+    return f"{value:+.1f} ({low:+.1f} to {high:+.1f})"
+
+
 def real_frame_sets(metrics: dict) -> list[tuple[str, dict]]:
     """The real-frame sets the evaluate stage scored, as ``(name, block)``: one block with the method
     keys, a mapping of named blocks, or a list of blocks; skipped sets keep their ``skipped`` reason."""
@@ -94,7 +100,10 @@ def _name_from_path(path: str) -> str:
 
 def _count(block: dict, unit: str = "frames") -> str:
     count = f"{block.get('images', block.get('targets', '?'))} {unit}"
-    return f"{count}, {block['objects']} objects" if "objects" in block else count
+    for group in ("objects", "scenes"):
+        if group in block:
+            count += f", {block[group]} {group}"
+    return count
 
 
 def render_table(metrics: dict, segment: dict) -> str:
@@ -147,13 +156,22 @@ def render_table(metrics: dict, segment: dict) -> str:
     paper = [PAPER_WHOLE_IMAGE.get(kind, "-") for kind, _, _, _ in columns]
     lines.append("| paper: a detector on the whole image | " + " | ".join(paper) + " |")
 
-    by_objects = [short for _, short, _, block in columns if block.get("interval_over") == "objects"]
+    units = sorted({block["interval_over"] for _, _, _, block in columns if "interval_over" in block})
+    shift = metrics["background_shift"]
     notes = [
-        "Intervals: seeded bootstrap 95% over test images"
-        + (f", over objects for {' and '.join(by_objects)}" if by_objects else "")
-        + ". Before the background shift, on their own tables, the same scenes give Mask-GD "
+        f"Intervals: Wilson's 95%, on the effective count of {' or '.join(units)} (the views of one object "
+        "succeed or fail together). Before the background shift, on their own tables, the same scenes give Mask-GD "
         + f"{with_interval(metrics['pooled_test'], 'maskgd')} and the whole-image detector "
-        + f"{with_interval(metrics['pooled_test'], 'whole_image')}."
+        + f"{with_interval(metrics['pooled_test'], 'whole_image')}; the drop, paired scene by scene: Mask-GD "
+        + f"{with_difference(shift['drop']['maskgd'])}, the whole-image detector "
+        + f"{with_difference(shift['drop']['whole_image'])} points. Mask-GD minus the whole-image detector, "
+        + "paired: "
+        + ", ".join(
+            f"{short} {with_difference(block['differences']['maskgd-whole_image'])}"
+            for _, short, _, block in columns
+            if "maskgd-whole_image" in block.get("differences", {})
+        )
+        + " points."
     ]
     latency = metrics.get("latency_ms")
     if latency and "fps" in metrics:

@@ -2,8 +2,9 @@
 
 Rows: Mask-GD with the segmenter's masks, Mask-GD with the true masks (the upper bound), the
 whole-image detector, and the principal-axis heuristic on the predicted and on the true masks; on the
-image-wise and object-wise tests, pooled, and on the background-shift set; each with its bootstrap
-interval and stricter readings of the metric. Multi-object scenes compare Mask-GD with the
+image-wise and object-wise tests, pooled, and on the background-shift set; each with its interval over
+objects, paired differences against the baselines, and stricter readings of the metric; the shift's drop
+paired scene by scene. Multi-object scenes (intervals over scenes) compare Mask-GD with the
 whole-image detector told the target too. The pooled test and the background shift are also taken apart
 by table family (the same scenes on their own tables and on the held-out one, with the segmenter's IoU),
 and, zero-shot, the same rows are scored on real frames (``evaluate.real_frames``) that no stage trained on.
@@ -73,7 +74,7 @@ def main() -> None:
     metrics |= tests.metrics
     if (prepared / "background_shift" / INDEX).exists():
         shifted = split_params["background_shift"]
-        metrics |= score_background_shift(methods, prepared, segmented, families, seed, shifted)
+        metrics |= score_background_shift(methods, prepared, segmented, families, seed, shifted, tests.successes)
     # Zero-shot on real frames: nothing trained on them; skipped, with the reason, where they are absent.
     frames = stage["real_frames"]
     if frames and frames.get("path"):

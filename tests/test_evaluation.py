@@ -25,7 +25,7 @@ from maskgd.evaluation import (
     view_part,
 )
 from maskgd.grasp import Grasp, encode_angle
-from maskgd.metrics import bootstrap_interval
+from maskgd.metrics import accuracy_interval, paired_difference
 from maskgd.prediction import DetectedObject, Prediction, ScoredGrasp
 
 TRUTHS = [[Grasp(50 + 10 * i, 60, 10.0 * i - 40, 30, 14)] for i in range(8)]
@@ -40,7 +40,8 @@ def test_perfect_predictions_score_one_and_shifted_ones_zero():
     moved = [shifted(t[0], dx=40) for t in TRUTHS]
     block = score_methods({"perfect": perfect, "moved": moved, "none": [None] * len(TRUTHS)}, TRUTHS)
     assert block["perfect"] == 1.0 and block["moved"] == 0.0 and block["none"] == 0.0
-    assert block["ci95"]["perfect"] == [1.0, 1.0] and block["ci95"]["moved"] == [0.0, 0.0]
+    # Wilson's interval for 8 of 8 and 0 of 8: never the point a bootstrap would collapse to.
+    assert block["ci95"]["perfect"] == [0.6756, 1.0] and block["ci95"]["moved"] == [0.0, 0.3244]
     assert block["strict"]["angle15"]["perfect"] == block["strict"]["jaccard40"]["perfect"] == 1.0
     assert block["images"] == len(TRUTHS)
 
@@ -57,7 +58,7 @@ def test_scores_by_family_take_a_test_apart_and_skip_images_of_no_known_family()
     assert blocks["plain"]["mixed"] == 1.0 and blocks["wood"]["mixed"] == 0.0 and blocks["wood"]["perfect"] == 1.0
     assert (blocks["plain"]["images"], blocks["wood"]["images"]) == (3, 4)
     assert blocks["plain"]["segmentation_iou"] == 0.9 and blocks["wood"]["segmentation_iou"] == 0.6
-    assert blocks["wood"]["ci95"]["mixed"] == [0.0, 0.0]
+    assert blocks["wood"]["ci95"]["mixed"] == [0.0, 0.4899]  # 0 of 4, Wilson
     with pytest.raises(ValueError, match="7 families"):
         scores_by_family(families[:7], {"mixed": mixed}, TRUTHS, ious)
 
@@ -71,36 +72,63 @@ def test_stricter_readings_fail_what_the_standard_metric_lets_pass():
     assert block["thin"] == 1.0 and block["strict"]["jaccard40"]["thin"] == 0.0
 
 
-def test_bootstrap_interval_holds_the_accuracy_is_seeded_and_narrows_with_more_images():
-    rng = np.random.default_rng(0)
-    few, many = rng.random(40) < 0.8, rng.random(4000) < 0.8
-    low, high = bootstrap_interval(few)
-    assert low < few.mean() < high and bootstrap_interval(few) == (low, high)
-    assert bootstrap_interval(few, seed=1) != (low, high)
-    many_low, many_high = bootstrap_interval(many)
-    assert many_high - many_low < (high - low) / 5  # about 1/sqrt(100) as wide
-    # A binomial 95% interval for 40 images at 80% is about +-12 points.
-    assert 0.15 < high - low < 0.35
-    assert summarise({"m": few})["ci95"]["m"] == [round(low, 4), round(high, 4)]
+def test_accuracy_interval_is_wilsons_and_stays_honest_at_the_ends():
+    """Planted bug it catches: a percentile bootstrap, which reports 34 of 34 as 100.0 (100.0-100.0)."""
+    # Wilson's interval for 32 of 40, as a textbook gives it: 0.652-0.895.
+    low, high = accuracy_interval([True] * 32 + [False] * 8)
+    assert (round(low, 3), round(high, 3)) == (0.652, 0.895)
+    # All right: the lower bound is about the exact (Clopper-Pearson) one-sided 0.025 ** (1 / 34) = 0.897.
+    low, high = accuracy_interval([True] * 34)
+    assert round(low, 3) == 0.898 and high == 1.0
+    low, high = accuracy_interval([False] * 34)
+    assert low == 0.0 and round(high, 3) == 0.102
+    assert accuracy_interval([]) == (0.0, 1.0)
+    assert summarise({"m": [True] * 34})["ci95"]["m"] == [0.8985, 1.0]
 
 
 def test_an_interval_over_objects_counts_objects_not_their_views():
+    """Planted bug it catches: groups ignored (every view counted as independent evidence)."""
     rng = np.random.default_rng(0)
-    # One view per object: resampling objects is resampling images, draw for draw.
+    # One view per object: counting objects is counting images.
     singles = rng.random(40) < 0.8
-    assert bootstrap_interval(singles, groups=[f"{i:03d}" for i in range(40)]) == bootstrap_interval(singles)
+    assert accuracy_interval(singles, groups=[f"{i:03d}" for i in range(40)]) == accuracy_interval(singles)
     # Ten objects of five views each, whose views succeed or fail together: ten pieces of evidence, not
     # fifty, and the interval is about sqrt(5) times as wide as one over images would claim.
     objects = np.repeat(np.arange(10), 5)
     together = np.repeat(rng.random(10) < 0.7, 5)
-    images_low, images_high = bootstrap_interval(together)
-    objects_low, objects_high = bootstrap_interval(together, groups=objects)
-    assert objects_low <= together.mean() <= objects_high
-    assert 1.7 < (objects_high - objects_low) / (images_high - images_low) < 2.8
+    images_low, images_high = accuracy_interval(together)
+    objects_low, objects_high = accuracy_interval(together, groups=objects)
+    assert accuracy_interval(together[::5]) == pytest.approx((objects_low, objects_high))
+    assert 1.8 < (objects_high - objects_low) / (images_high - images_low) < 2.4
+    # All 34 right on 7 objects: 7 observations, not 34 (Wilson's lower bound for 7 of 7).
+    low, _ = accuracy_interval([True] * 34, groups=[i % 7 for i in range(34)])
+    assert round(low, 3) == round(7 / (7 + 1.959964**2), 3)
     block = score_methods({"m": [None] * 4}, TRUTHS[:4], groups=["a", "a", "b", "b"])
     assert block["interval_over"] == "objects" and score_methods({"m": [None]}, TRUTHS[:1])["interval_over"] == "images"
+    assert summarise({"m": [True, False]}, groups=["s1", "s2"], unit="scenes")["interval_over"] == "scenes"
     with pytest.raises(ValueError, match="3 group labels for 4"):
-        bootstrap_interval([True] * 4, groups=["a", "b", "c"])
+        accuracy_interval([True] * 4, groups=["a", "b", "c"])
+
+
+def test_a_paired_difference_cancels_what_both_methods_share():
+    """Planted bug it catches: the two methods resampled apart, as two separate intervals would be."""
+    rng = np.random.default_rng(0)
+    # The second method is the first with 4 of 80 views lost: a difference of 5 points that two
+    # separate intervals (each about +-9 points wide) could not show; the paired one excludes zero.
+    first = rng.random(80) < 0.6
+    second = first.copy()
+    second[np.flatnonzero(first)[:4]] = False
+    difference, low, high = paired_difference(first, second, seed=0)
+    assert difference == pytest.approx(0.05) and 0 < low < difference < high <= 0.1
+    assert paired_difference(first, second, seed=0) == (difference, low, high)
+    separate = accuracy_interval(first)
+    assert separate[1] - separate[0] > 2 * (high - low)
+    block = summarise({"maskgd": first, "whole_image": second, "heuristic": first})
+    assert block["differences"]["maskgd-whole_image"] == [round(v, 4) for v in (difference, low, high)]
+    assert block["differences"]["maskgd-heuristic"] == [0.0, 0.0, 0.0]
+    assert "maskgd_gt_mask-heuristic_gt_mask" not in block["differences"]
+    with pytest.raises(ValueError, match="same images"):
+        paired_difference([True], [True, False])
 
 
 class CountingDetector(torch.nn.Module):

@@ -77,12 +77,21 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     methods = {"maskgd", "maskgd_gt_mask", "whole_image", "heuristic", "heuristic_gt_mask"}
     assert metrics["background_shift"].pop("family") == "stone"
     for kind in ("image_wise", "object_wise", "pooled_test", "background_shift"):
-        unseen_objects = {"objects"} if kind == "object_wise" else set()
-        assert set(metrics[kind]) == methods | {"ci95", "interval_over", "strict", "images"} | unseen_objects
-        assert metrics[kind]["interval_over"] == ("objects" if unseen_objects else "images")
+        shift = {"drop"} if kind == "background_shift" else set()
+        blocks = {"ci95", "interval_over", "strict", "images", "objects", "differences"}
+        assert set(metrics[kind]) == methods | blocks | shift
+        assert metrics[kind]["interval_over"] == "objects"  # the views of one object are not independent
         for method in methods:
             low, high = metrics[kind]["ci95"][method]
-            assert low <= metrics[kind][method] <= high
+            assert low <= metrics[kind][method] <= high and low < high
+        for pair, (difference, low, high) in metrics[kind]["differences"].items():
+            first, second = pair.split("-")
+            assert difference == pytest.approx(metrics[kind][first] - metrics[kind][second], abs=1e-3)
+            assert low <= difference <= high
+    # The drop under the shift: the same scenes before minus after, for every method.
+    for method, (drop, low, high) in metrics["background_shift"]["drop"].items():
+        before, after = metrics["pooled_test"][method], metrics["background_shift"][method]
+        assert drop == pytest.approx(before - after, abs=1e-3) and low <= drop <= high
     # The rows are the test part's, scored by the metric: recomputed here from the prepared views and
     # the trained checkpoint, they must agree exactly.
     part = project / "data/prepared/synthetic/test_image_wise"
@@ -98,7 +107,8 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert metrics["image_wise"]["maskgd_gt_mask"] == round(top1_accuracy(predicted, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0
     multi = metrics["multi_object"]
-    assert set(multi) == {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets"}
+    multi_keys = {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets", "scenes"}
+    assert set(multi) == multi_keys | {"differences"} and multi["interval_over"] == "scenes" and multi["scenes"] == 2
     assert multi["targets"] >= 4
     assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
     # Taken apart by table family, the pooled test and the shifted scenes add up to the whole.

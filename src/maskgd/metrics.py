@@ -13,8 +13,10 @@ an image without a credible prediction is a failure.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 import torch
@@ -107,30 +109,62 @@ def top1_accuracy(
     )
 
 
-def bootstrap_interval(
-    successes: Sequence[bool] | np.ndarray,
+def _grouped(values: np.ndarray, groups: Sequence | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per group (each image its own where ``groups`` is None) the sum of ``values`` and the count."""
+    if groups is None:
+        return values, np.ones(len(values))
+    if len(groups) != len(values):
+        raise ValueError(f"{len(groups)} group labels for {len(values)} successes")
+    _, group_of = np.unique(np.asarray(groups, dtype=str), return_inverse=True)
+    return np.bincount(group_of, values), np.bincount(group_of).astype(np.float64)
+
+
+def accuracy_interval(
+    successes: Sequence[bool] | np.ndarray, groups: Sequence | None = None, level: float = 0.95
+) -> tuple[float, float]:
+    """Wilson's score interval of an accuracy on its effective number of independent observations,
+    honest at 0% and 100% (where a bootstrap collapses to a point).
+
+    ``groups`` (a label per image: its object, or its scene): the views of one object succeed or fail
+    together, so ``n`` views count as ``n / deff``, the design effect ``deff`` being the cluster-robust
+    variance of the accuracy over the binomial one, kept between 1 and the mean group size. At 0% or
+    100% there is no spread to measure it on, and it takes that upper bound: one observation a group."""
+    values = np.asarray(successes, dtype=np.float64)
+    if len(values) == 0:
+        return 0.0, 1.0  # nothing measured: anything is possible
+    hits, counts = _grouped(values, groups)
+    n, p = len(values), float(values.mean())
+    mean_size = n / len(counts)
+    if 0 < p < 1 and len(counts) > 1:
+        robust = len(counts) / (len(counts) - 1) * float(np.sum((hits - p * counts) ** 2)) / n**2
+        deff = float(np.clip(robust / (p * (1 - p) / n), 1.0, mean_size))
+    else:
+        deff = mean_size
+    effective = n / deff
+    z = NormalDist().inv_cdf((1 + level) / 2)
+    centre = (p + z**2 / (2 * effective)) / (1 + z**2 / effective)
+    half = z * math.sqrt(p * (1 - p) / effective + z**2 / (4 * effective**2)) / (1 + z**2 / effective)
+    return (0.0 if p == 0 else max(0.0, centre - half)), (1.0 if p == 1 else min(1.0, centre + half))
+
+
+def paired_difference(
+    first: Sequence[bool] | np.ndarray,
+    second: Sequence[bool] | np.ndarray,
     groups: Sequence | None = None,
     level: float = 0.95,
     resamples: int = 2000,
     seed: int = 0,
-) -> tuple[float, float]:
-    """A seeded percentile-bootstrap interval of an accuracy, resampling images (or targets).
-
-    ``groups`` (a label per image, its object): resample whole groups instead. A test of unseen
-    objects asks how the model does on *other* objects, and the views of one object succeed or fail
-    together, so resampling images would count five views of one object as five pieces of evidence."""
-    values = np.asarray(successes, dtype=np.float64)
-    if len(values) == 0:
-        return 0.0, 0.0
-    rng = np.random.default_rng(seed)
-    if groups is None:
-        means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
-    else:
-        if len(groups) != len(values):
-            raise ValueError(f"{len(groups)} group labels for {len(values)} successes")
-        _, group_of = np.unique(np.asarray(groups, dtype=str), return_inverse=True)
-        hits, counts = np.bincount(group_of, values), np.bincount(group_of)
-        drawn = rng.integers(0, len(counts), (resamples, len(counts)))
-        means = hits[drawn].sum(axis=1) / counts[drawn].sum(axis=1)
+) -> tuple[float, float, float]:
+    """``first``'s accuracy minus ``second``'s on the same images, with a seeded percentile-bootstrap
+    interval that resamples whole groups (or images) and takes both methods' successes from the same
+    draw, so that what the two share (an easy object, a hard scene) cancels instead of adding up."""
+    a, b = np.asarray(first, dtype=np.float64), np.asarray(second, dtype=np.float64)
+    if len(a) != len(b):
+        raise ValueError(f"{len(a)} successes against {len(b)}: a paired difference needs the same images")
+    if len(a) == 0:
+        return 0.0, -1.0, 1.0
+    differences, counts = _grouped(a - b, groups)
+    drawn = np.random.default_rng(seed).integers(0, len(counts), (resamples, len(counts)))
+    means = differences[drawn].sum(axis=1) / counts[drawn].sum(axis=1)
     low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return float(low), float(high)
+    return float(a.mean() - b.mean()), float(low), float(high)

@@ -141,6 +141,12 @@ def target_successes(pipeline: Pipeline, scenes_dir: Path, on_target: bool = Fal
     return successes
 
 
+def target_scenes(scenes_dir: Path) -> list[str]:
+    """Each target's scene, in the order :func:`target_successes` scores them."""
+    dataset = read_cornell(scenes_dir)
+    return [entry.sample_id for entry in dataset.entries for _ in read_scene_objects(entry.rgb_path)[1]]
+
+
 @dataclass(frozen=True)
 class Latency:
     segment_ms: float

@@ -94,16 +94,17 @@ def _family_lines(metrics: dict) -> list[str]:
 
 def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
     """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours and
-    every accuracy of ours with its bootstrap 95% interval."""
+    every accuracy of ours with its 95% interval over objects (scenes for multi-object)."""
     iw, ow = metrics.get("image_wise", {}), metrics.get("object_wise", {})
     paper_iw, paper_ow = PAPER["cornell"]["image_wise"], PAPER["cornell"]["object_wise"]
     fps = f"{metrics.get('fps', 0):.1f} (CPU)"
     lines = [
         f"# Evaluation on `{dataset}` ({input_kind.upper()} input)",
         "",
-        "Top-1 rectangle metric (angle within 30 degrees, Jaccard above 0.25), accuracy in %, with the seeded",
-        "bootstrap 95% interval in brackets: over test images, and over objects where the test is of unseen",
-        "objects (object-wise, real frames: the views of one object succeed or fail together). The paper's",
+        "Top-1 rectangle metric (angle within 30 degrees, Jaccard above 0.25), accuracy in %, with the 95%",
+        "interval in brackets: Wilson's, on the effective count of objects (the views of one object succeed",
+        "or fail together; scenes for the multi-object test). Differences between methods, and the drop under",
+        "the background shift, have paired intervals in `metrics/evaluate.json` (`differences`, `drop`). The paper's",
         "figures are for the real Cornell and Jacquard datasets on a GPU; ours are for the data and profile named",
         "above. The heuristic puts a fixed rectangle at the mask's centroid, closing across its minor principal",
         "axis: a figure it matches says little.",

@@ -1,6 +1,7 @@
-"""Scoring top-1 predictions against a part's labelled grasps: each method's accuracy with its seeded
-bootstrap interval, the stricter readings of the metric, a test taken apart by table family, the
-threshold sweeps and angle confusion of the DVC plots, and the best and worst views.
+"""Scoring top-1 predictions against a part's labelled grasps: each method's accuracy with its 95%
+interval over the unit that is independent (objects, scenes), the paired differences the tables draw,
+the stricter readings of the metric, a test taken apart by table family, the threshold sweeps and angle
+confusion of the DVC plots, and the best and worst views.
 
 Every accuracy here goes through :mod:`maskgd.metrics`, the implementation training validates with.
 """
@@ -12,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from maskgd.grasp import Grasp, angle_difference, as_array, encode_angle
-from maskgd.metrics import bootstrap_interval, image_successes, jaccard_matrix, top1_accuracy
+from maskgd.metrics import accuracy_interval, image_successes, jaccard_matrix, paired_difference, top1_accuracy
 
 JACCARD_THRESHOLDS = (0.20, 0.225, 0.25, 0.275, 0.30, 0.325, 0.35)
 ANGLE_THRESHOLDS = (10, 15, 20, 25, 30)
@@ -22,15 +23,33 @@ ANGLE_THRESHOLDS = (10, 15, 20, 25, 30)
 STRICT = {"angle15": {"max_angle": 15.0}, "jaccard40": {"min_jaccard": 0.40}}
 
 
-def summarise(successes: dict[str, Sequence[bool]], seed: int = 0, groups: Sequence | None = None) -> dict:
-    """Accuracy and seeded bootstrap 95% interval of each method's successes, in one block of
-    ``metrics/evaluate.json``; the interval resamples images (or targets), or, given ``groups`` (each
-    image's object), whole objects (``interval_over`` says which)."""
+# The comparisons the tables draw, each first minus second on the same images: Mask-GD against its
+# baselines, and with true masks against the heuristic on them.
+DIFFERENCES = (
+    ("maskgd", "whole_image"),
+    ("maskgd", "heuristic"),
+    ("maskgd", "whole_image_on_target"),
+    ("maskgd_gt_mask", "heuristic_gt_mask"),
+)
+
+
+def summarise(
+    successes: dict[str, Sequence[bool]], seed: int = 0, groups: Sequence | None = None, unit: str = "objects"
+) -> dict:
+    """Each method's accuracy with its 95% interval (:func:`maskgd.metrics.accuracy_interval`) and the
+    :data:`DIFFERENCES` between them with paired intervals (``[difference, low, high]``, seeded), in
+    one block of ``metrics/evaluate.json``. ``groups``: each image's ``unit`` (its object, or its
+    scene), what the intervals count as independent; None: images (``interval_over`` says which)."""
     block: dict = {method: round(float(np.mean(s)) if len(s) else 0.0, 4) for method, s in successes.items()}
-    block["ci95"] = {
-        method: [round(v, 4) for v in bootstrap_interval(s, groups, seed=seed)] for method, s in successes.items()
+    block["ci95"] = {method: [round(v, 4) for v in accuracy_interval(s, groups)] for method, s in successes.items()}
+    block["interval_over"] = "images" if groups is None else unit
+    block["differences"] = {
+        f"{first}-{second}": [
+            round(v, 4) for v in paired_difference(successes[first], successes[second], groups, seed=seed)
+        ]
+        for first, second in DIFFERENCES
+        if first in successes and second in successes
     }
-    block["interval_over"] = "images" if groups is None else "objects"
     return block
 
 
@@ -60,10 +79,12 @@ def scores_by_family(
     truths: Sequence[Sequence[Grasp]],
     ious: Sequence[float],
     seed: int = 0,
+    groups: Sequence | None = None,
 ) -> dict[str, dict]:
     """A test taken apart by table family (``families``: each image's, None where unknown): per
     family its images, the segmenter's mean IoU (``ious``: each image's) and each method's accuracy
-    with its interval over images, as :func:`summarise` gives them."""
+    with its interval over ``groups`` (each image's object; None: images), as :func:`summarise` gives
+    them."""
     if not len(families) == len(truths) == len(ious):
         raise ValueError(f"{len(families)} families and {len(ious)} IoUs for {len(truths)} images")
     blocks = {}
@@ -73,7 +94,8 @@ def scores_by_family(
             method: image_successes([p[i] for i in chosen], [truths[i] for i in chosen])
             for method, p in predictions.items()
         }
-        blocks[family] = summarise(successes, seed) | {
+        chosen_groups = None if groups is None else [groups[i] for i in chosen]
+        blocks[family] = summarise(successes, seed, chosen_groups) | {
             "images": len(chosen),
             "segmentation_iou": round(float(np.mean([ious[i] for i in chosen])), 4),
         }

@@ -13,11 +13,12 @@ from torch import nn
 
 from maskgd.data import DatasetError
 from maskgd.data.prepared import INDEX
-from maskgd.evaluation.methods import Methods, target_successes
+from maskgd.evaluation.methods import Methods, target_scenes, target_successes
 from maskgd.evaluation.parts import load_part, load_real_frames, view_ious
 from maskgd.evaluation.report import overlay_examples
 from maskgd.evaluation.scoring import angle_confusion, score_methods, scores_by_family, summarise, threshold_sweeps
 from maskgd.masks import mean_mask_iou
+from maskgd.metrics import image_successes, paired_difference
 from maskgd.pipeline import Pipeline, WholeView
 
 TESTS = ("image_wise", "object_wise")
@@ -28,8 +29,9 @@ class ScoredTests:
     """What the test parts give: the ``tests`` there were, the first the primary one; ``metrics`` (a
     block per test, ``segmentation_iou``, ``pooled_test`` and, where families are known,
     ``pooled_test_by_family``); per test the threshold ``sweeps`` of Mask-GD and the whole-image
-    detector; the angle ``confusion`` rows; the ``overlays``' pictures; and the primary test's first
-    views (images, depths) to time the pipeline on once accuracy is done."""
+    detector; the angle ``confusion`` rows; the ``overlays``' pictures; the primary test's first views
+    (images, depths) to time the pipeline on once accuracy is done; and ``successes``, per method each
+    pooled test view's success by its sample, which the background shift pairs its views with."""
 
     tests: list[str]
     metrics: dict
@@ -37,6 +39,7 @@ class ScoredTests:
     confusion: list[dict]
     overlays: dict[str, np.ndarray]
     timing_views: tuple[list, list]
+    successes: dict[str, dict[str, bool]]
 
 
 def score_test_parts(
@@ -50,23 +53,25 @@ def score_test_parts(
 ) -> ScoredTests:
     """Every method on each test part there is (``test_image_wise``, ``test_object_wise``), with the
     segment stage's masks; ``families``: each sample's table family (empty where unknown); ``overlays``:
-    how many best and worst views of each test to draw."""
+    how many best and worst views of each test to draw. Intervals count objects, not their views."""
     tests = [t for t in TESTS if (prepared / f"test_{t}" / INDEX).exists()]
     metrics: dict = {}
     pooled: dict[str, list] = {}
     pooled_truths: list = []
     pooled_families: list[str | None] = []
+    pooled_objects: list[str] = []
+    samples: list[str] = []
     ious, sweeps, confusion, pictures = [], {}, [], {}
     for test in tests:
         part = load_part(prepared, segmented, f"test_{test}")
         if test == tests[0]:
             timed = part["images"][:timing_views], part["depths"][:timing_views]
         predictions = methods.predict_all(part)
-        # A test of unseen objects: its interval resamples objects, not their views.
-        objects = [r.object_id for r in part["records"]] if test == "object_wise" else None
-        metrics[test] = score_methods(predictions, part["truths"], seed, objects)
-        if objects:
-            metrics[test]["objects"] = len(set(objects))
+        # Each object's views succeed or fail together (new poses of it, or an unseen one): the unit.
+        objects = [r.object_id for r in part["records"]]
+        metrics[test] = score_methods(predictions, part["truths"], seed, objects) | {"objects": len(set(objects))}
+        pooled_objects += objects
+        samples += [r.sample_id for r in part["records"]]
         for key, values in predictions.items():
             pooled.setdefault(key, []).extend(values)
         pooled_truths += part["truths"]
@@ -76,28 +81,53 @@ def score_test_parts(
         confusion += angle_confusion(predictions["maskgd"], part["truths"], methods.angle_bins)
         pictures |= overlay_examples(test, part, predictions["maskgd"], overlays)
     metrics["segmentation_iou"] = round(float(np.mean(ious)), 4)
-    metrics["pooled_test"] = score_methods(pooled, pooled_truths, seed)
+    metrics["pooled_test"] = score_methods(pooled, pooled_truths, seed, pooled_objects)
+    metrics["pooled_test"]["objects"] = len(set(pooled_objects))
     if families:
-        metrics["pooled_test_by_family"] = scores_by_family(pooled_families, pooled, pooled_truths, ious, seed)
-    return ScoredTests(tests, metrics, sweeps, confusion, pictures, timed)
+        metrics["pooled_test_by_family"] = scores_by_family(
+            pooled_families, pooled, pooled_truths, ious, seed, pooled_objects
+        )
+    successes = {
+        key: dict(zip(samples, image_successes(values, pooled_truths).tolist(), strict=True))
+        for key, values in pooled.items()
+    }
+    return ScoredTests(tests, metrics, sweeps, confusion, pictures, timed, successes)
 
 
 def score_background_shift(
-    methods: Methods, prepared: Path, segmented: Path, families: dict[str, str], seed: int, family: str
+    methods: Methods,
+    prepared: Path,
+    segmented: Path,
+    families: dict[str, str],
+    seed: int,
+    family: str,
+    before: dict[str, dict[str, bool]],
 ) -> dict:
     """Every method on the background-shift part (the test scenes on the held-out ``family``'s tables),
-    the segmenter's IoU there, and, where families are known, the same taken apart by the family each
-    scene was drawn on before the shift: like with like."""
+    the segmenter's IoU there, each method's ``drop``: its accuracy on the same scenes before the shift
+    (``before``: per method each view's success by sample, :attr:`ScoredTests.successes`) minus after,
+    paired scene by scene, and, where families are known, the same taken apart by the family each scene
+    was drawn on before the shift: like with like. Intervals count objects."""
     part = load_part(prepared, segmented, "background_shift")
     predictions = methods.predict_all(part)
     ious = view_ious(part)
+    objects = [r.object_id for r in part["records"]]
+    samples = [r.sample_id for r in part["records"]]
+    after = {key: image_successes(values, part["truths"]) for key, values in predictions.items()}
+    drop = {
+        key: [round(v, 4) for v in paired_difference([before[key][s] for s in samples], after[key], objects, seed=seed)]
+        for key in after
+    }
+    block = score_methods(predictions, part["truths"], seed, objects)
     blocks = {
-        "background_shift": score_methods(predictions, part["truths"], seed) | {"family": family},
+        "background_shift": block | {"family": family, "objects": len(set(objects)), "drop": drop},
         "segmentation_iou_background_shift": round(float(np.mean(ious)), 4),
     }
     if families:
         original = [families.get(r.sample_id) for r in part["records"]]
-        blocks["background_shift_by_family"] = scores_by_family(original, predictions, part["truths"], ious, seed)
+        blocks["background_shift_by_family"] = scores_by_family(
+            original, predictions, part["truths"], ious, seed, objects
+        )
     return blocks
 
 
@@ -129,4 +159,9 @@ def score_multi_object(pipeline: Pipeline, whole_image: nn.Module, scenes: Path,
         "whole_image": target_successes(baseline, scenes),
         "whole_image_on_target": target_successes(baseline, scenes, on_target=True, top_k=top_k),
     }
-    return summarise(results, seed) | {"targets": len(results["maskgd"])}
+    # The targets of one scene share its clutter: scenes are the unit.
+    in_scene = target_scenes(scenes)
+    return summarise(results, seed, in_scene, unit="scenes") | {
+        "targets": len(results["maskgd"]),
+        "scenes": len(set(in_scene)),
+    }
