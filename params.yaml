@@ -139,8 +139,8 @@ train_grasp:
     depth: 18                     # ResNet depth: 18, 34, 50 or 101 (the paper's)
     pretrained: none              # none, imagenet (torchvision's cache), or a path to a state dict
     angle_bins: 19
-    image_size: 256               # the detector's input side in pixels (the view is resized to it)
-    anchor_sizes: [16, 32, 64]    # 3 scales, in detector-input pixels ...
+    image_size: 160               # the detector's input side in pixels (the view is resized to it; 160: as it is)
+    anchor_sizes: [10, 20, 40]    # 3 scales, in detector-input pixels ...
     aspect_ratios: [0.25, 0.5, 1.0]  # ... x 3 aspect ratios (height / width)
     rpn_batch_size_per_image: 128  # anchors sampled per image for the proposal network's loss
     # Anchors into the proposal network's NMS, in training and at test time (torchvision's: 2,000, 1,000),
@@ -150,7 +150,7 @@ train_grasp:
     rpn_post_nms_top_n_train: 300
     # Each test-time proposal is a candidate top-1; fewer are faster and leave fewer spurious ones.
     rpn_post_nms_top_n_test: 10
-    sampled_rois: 16              # RoIs per image through layer4 in training: its main cost
+    sampled_rois: 8               # RoIs per image through layer4 in training: a step's main cost
     roi_sampling_ratio: 1         # RoIAlign samples per bin and axis, 1 or more
     positive_fraction: 0.5        # 0-1: of them at most this share grasps, the rest background
     nms_thresh: 0.3               # 0-1: a detection overlapping a better one by more (IoU) is dropped
