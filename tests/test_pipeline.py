@@ -21,6 +21,7 @@ from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
 from maskgd.evaluation import top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import top1_accuracy
+from maskgd.models.opening import OpeningCheckConfig
 from maskgd.pipeline import Pipeline
 from maskgd.registry import promote
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, use_store
@@ -101,7 +102,15 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     masks = [read_mask(part / "masks" / f"{r.key}.png") for r in records]
     heuristic = [principal_axis_grasp(m, 25, 12) for m in masks]
     assert metrics["image_wise"]["heuristic_gt_mask"] == round(top1_accuracy(heuristic, truths).accuracy, 4)
-    detector = load_trained(GraspLitModule, project / "models/grasp").model
+    # Mask-GD's rows are the deployed pipeline's detections (its looks and opening check), not the bare
+    # detector's: a stage that scored the bare one would differ wherever the check moves a top-1.
+    stage = yaml.safe_load((project / "params.yaml").read_text())["evaluate"]
+    detector = Pipeline.from_checkpoints(
+        project / "models/segmenter",
+        project / "models/grasp",
+        turns=stage["turns"],
+        opening=OpeningCheckConfig(**stage["opening_check"]),
+    ).detect
     whitened = [whiten(i, m) for i, m in zip(images, masks, strict=True)]
     predicted = top1_predictions(detector, whitened, bins=19)
     assert metrics["image_wise"]["maskgd_gt_mask"] == round(top1_accuracy(predicted, truths).accuracy, 4)
