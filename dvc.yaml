@@ -35,6 +35,7 @@ stages:
     deps:
       - pipelines/mask_label.py
       - src/maskgd/masks.py
+      - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
       - data/raw/${dataset}
     params:
       - datasets.${dataset}.masks
@@ -103,6 +104,7 @@ stages:
       - src/maskgd/lineage.py
       - src/maskgd/augment.py
       - src/maskgd/masks.py
+      - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
       - src/maskgd/segment.py
       - src/maskgd/models/segmenter.py
       - src/maskgd/training
@@ -124,6 +126,7 @@ stages:
       - pipelines/segment.py
       - src/maskgd/segment.py
       - src/maskgd/masks.py
+      - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
       - models/segmenter
       - data/prepared/${dataset}
     params:
@@ -194,6 +197,8 @@ stages:
       - src/maskgd/overlays.py
       - src/maskgd/serving.py
       - src/maskgd/served_model.py
+      - src/maskgd/segment.py  # real frames: the segmenter's input and its height channel
+      - src/maskgd/table.py
       - models/segmenter
       - models/grasp
       - models/grasp_whole_image

@@ -47,12 +47,13 @@ download:
   on_corrupt: stop  # stop: any undecodable sample stops the stage; skip: list it in the manifest
 
 mask_label:
-  height_m: 0.005             # metres above the fitted table plane that count as object
+  height_m: 0.005             # metres above the fitted table surface that count as object
   band: 4                     # pixels each side of the depth/background edge that GrabCut decides
   region_margin: 40           # pixels around the grasps' hull where the object may be
   work_size: 384              # GrabCut's working resolution: the longer side, in pixels
   grabcut_iterations: 3       # GrabCut passes, 1 or more
   smoothing: 5                # side in pixels of the opening-and-closing kernel that cleans the mask
+  max_area: 0.333             # 0-1: a mask covering more of the frame is the table, not an object (confidence 0)
   confidence_threshold: 0.6   # 0-1; automatic masks below this are flagged and kept out of training
   workers: 2
 
@@ -100,7 +101,7 @@ train_segmenter:
     deep_supervision: false
     pretrained: none        # none, imagenet (torchvision's cache), or a path to a state dict
     input_size: 96          # pixels: run at this size and up-sample the mask (null: the view's size)
-    # rgbh: RGB and the height above the table plane, from depth (objects stand on the table, whatever
+    # rgbh: RGB and the height above the table surface, from depth (objects stand on the table, whatever
     # it looks like); rgb: colours only, for cameras without depth.
     inputs: rgbh
   # Changes of look (masks unchanged) on every training view, drawn anew each epoch: what a table

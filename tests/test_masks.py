@@ -6,16 +6,7 @@ import pytest
 
 from maskgd.data import read_cornell, read_jacquard
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
-from maskgd.masks import label_dataset, label_mask, label_quality, mask_iou, table_height
-
-
-def test_table_height_ignores_the_object():
-    rows, cols = np.mgrid[0:120, 0:160].astype(np.float32)
-    depth = 0.7 + 0.0005 * rows - 0.0002 * cols
-    depth[40:70, 60:100] -= 0.04
-    height = table_height(depth)
-    assert np.allclose(height[40:70, 60:100], 0.04, atol=1e-5)
-    assert np.abs(height[:30]).max() < 1e-5
+from maskgd.masks import label_dataset, label_mask, label_quality, mask_iou
 
 
 def test_labeller_on_synthetic_scenes(synthetic_root):

@@ -24,8 +24,9 @@ from maskgd.data.synthetic import (
     render_scene,
     work_area_box,
 )
-from maskgd.masks import mask_iou, table_height
+from maskgd.masks import mask_iou
 from maskgd.metrics import image_successes, rectangle_match
+from maskgd.table import table_height
 
 from conftest import SMALL_SYNTHETIC
 from test_jacquard import fingers_on_mask
@@ -102,7 +103,7 @@ def test_distractors_in_view_keep_clear_of_the_object_and_its_grasps():
     seen = 0
     for index in range(config.images):
         scene = render_scene(config, index, tables)
-        off_table = (np.abs(table_height(scene.depth)) > 0.004) & ~scene.mask  # boxes, cables, the floor
+        off_table = (scene.heights != 0) & ~scene.mask  # boxes, cables, the floor, a wall
         seen += off_table[80:400, 160:480].sum() > 200
         grasps = fill([g.corners() for g in scene.grasps])
         assert not (off_table & grasps).any(), f"scene {index}: a distractor under a grasp"
@@ -275,3 +276,19 @@ def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(t
     assert again == summary and digest(tmp_path / "again") == digest(tmp_path / "multi")
     with pytest.raises(ValueError, match="objects_per_scene"):
         generate_multi_object(tmp_path / "too_many", config, scenes=1, object_ids=[1, 2], objects_per_scene=(2, 5))
+
+
+def test_the_depth_is_a_tilted_sensors_and_the_table_model_recovers_the_heights():
+    """The depth is range or depth of a camera tilted up to 35 degrees, noisy, with inpainted holes:
+    fitted by :mod:`maskgd.table`, the table comes out flat and each object raised by its height along
+    the ray (about 1 / cos 35 = 1.22 times it at most, more at the frame's edge). A sign slip in the
+    sensor model, or a plane for the table, fails here."""
+    config = SyntheticConfig(images=12, backgrounds=("plain",))
+    tables = make_tables(config)
+    for index in range(config.images):
+        scene = render_scene(config, index, tables)
+        raised = table_height(scene.depth)
+        table = scene.heights == 0
+        assert np.mean(np.abs(raised[table]) < 0.005) > 0.8, f"scene {index}: the table is not flat"
+        ratio = np.median(raised[scene.mask]) / np.median(scene.heights[scene.mask])
+        assert 0.9 < ratio < 1.5, f"scene {index}: the object raised {ratio:.2f} times its height"

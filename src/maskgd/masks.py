@@ -4,8 +4,8 @@ Cornell ships no masks (the paper's authors drew them by hand). What it does shi
 find the object: the empty-table background image, the depth, and the positive grasp rectangles,
 which all close across the object. The labeller turns those into GrabCut's initial labels:
 
-* the cue: pixels raised above the table plane (depth) or, without depth, pixels that differ from
-  the background image, within a margin of the grasps' convex hull;
+* the cue: pixels raised above the table's surface (depth, :mod:`maskgd.table`) or, without depth,
+  pixels that differ from the background image, within a margin of the grasps' convex hull;
 * certain object: the cue's interior; certain background: beyond a band around its edge, or
   anywhere far from the grasps;
 * the band: probable object where the cue (or a weaker hint) says so, probable background elsewhere.
@@ -15,7 +15,9 @@ opening lines as probable object. GrabCut settles the uncertain pixels by colour
 cleans the result; only the connected components that the grasps' opening lines cross are kept.
 The confidence is the fraction of grasp opening lines that cross the final mask times its
 agreement (IoU) with the cue it started from, so a mask that drifted away from every cue scores
-low and is flagged rather than used.
+low and is flagged rather than used. A mask that covers more than ``max_area`` of the frame is no
+object on a table but the table itself (a wrong surface model marks half the board): its
+confidence is 0, however well it agrees with the cue that made it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from maskgd.data.images import write_mask
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, corners_from_array
 from maskgd.parallel import process_pool
+from maskgd.table import table_height
 
 MASK_POLICIES = ("auto", "shipped")
 GRABCUT_SEED = 0
@@ -38,10 +41,11 @@ GRABCUT_SEED = 0
 
 @dataclass(frozen=True)
 class LabellerConfig:
-    """``height_m``: how far above the table plane a pixel must be to be the object;
+    """``height_m``: how far above the table's surface a pixel must be to be the object;
     ``region_margin``: pixels around the grasps' hull that may still be object;
     ``band``: pixels on each side of the cue's edge that GrabCut decides;
-    ``work_size``: GrabCut runs on the region scaled so that its longer side is at most this."""
+    ``work_size``: GrabCut runs on the region scaled so that its longer side is at most this;
+    ``max_area``: the largest share of the frame a mask may cover and still be trusted."""
 
     height_m: float = 0.005
     region_margin: int = 40
@@ -49,6 +53,7 @@ class LabellerConfig:
     grabcut_iterations: int = 3
     work_size: int = 384
     smoothing: int = 5
+    max_area: float = 1 / 3
 
 
 @dataclass(frozen=True)
@@ -74,30 +79,6 @@ def mean_mask_iou(predicted: list[np.ndarray], true: list[np.ndarray]) -> float 
     """The mean IoU of paired masks, to 4 decimals (None for no pairs)."""
     ious = [mask_iou(a, b) for a, b in zip(predicted, true, strict=True)]
     return round(float(np.mean(ious)), 4) if ious else None
-
-
-def table_height(depth: np.ndarray, iterations: int = 3, inlier_m: float = 0.005) -> np.ndarray:
-    """Height above the dominant plane (the table) of every pixel, in the depth's units.
-
-    Least squares on a pixel grid, then again on the inliers only. The table is most of the frame:
-    the first fit starts from the pixels near the median depth, so that neither the object nor the
-    floor beyond the board's edge (far deeper) pulls the plane.
-    """
-    height, width = depth.shape
-    step = max(1, min(height, width) // 120)
-    rows, cols = np.mgrid[0:height:step, 0:width:step]
-    samples = depth[::step, ::step]
-    valid = np.isfinite(samples) & (samples > 0)
-    design = np.column_stack([cols[valid], rows[valid], np.ones(valid.sum())]).astype(np.float64)
-    values = samples[valid].astype(np.float64)
-    keep = np.abs(values - np.median(values)) < 6 * inlier_m
-    for _ in range(iterations):
-        coefficients, *_ = np.linalg.lstsq(design[keep], values[keep], rcond=None)
-        keep = np.abs(design @ coefficients - values) < inlier_m
-    all_rows, all_cols = np.mgrid[0:height, 0:width]
-    plane = coefficients[0] * all_cols + coefficients[1] * all_rows + coefficients[2]
-    raised = plane - depth  # the camera looks down: nearer is higher
-    return np.where(np.isfinite(raised) & (depth > 0), raised, 0).astype(np.float32)
 
 
 def background_difference(rgb: np.ndarray, background: np.ndarray) -> np.ndarray:
@@ -195,7 +176,8 @@ def label_mask(
     mask = _keep_grasped_components(mask, array, config.smoothing)
     crossing = np.mean([mask[rows, cols].any() for rows, cols in _opening_lines(array, shape)])
     agreement = mask_iou(mask, cue) if cue.any() else 1.0
-    return MaskLabel(mask=mask, confidence=float(crossing * agreement), cues=tuple(cues))
+    plausible = mask.mean() <= config.max_area
+    return MaskLabel(mask=mask, confidence=float(crossing * agreement * plausible), cues=tuple(cues))
 
 
 def _grabcut(rgb: np.ndarray, labels: np.ndarray, region: np.ndarray, config: LabellerConfig) -> np.ndarray:

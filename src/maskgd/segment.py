@@ -10,15 +10,16 @@ import torch
 
 from maskgd.data.images import to_tensor, write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
-from maskgd.masks import mask_iou, table_height, whiten
+from maskgd.masks import mask_iou, whiten
 from maskgd.models.segmenter import Segmenter
+from maskgd.table import table_height
 
 # Height above the table that the height channel's 1.0 stands for (taller is clipped).
 HEIGHT_SCALE_M = 0.1
 
 
 def height_channel(depth: np.ndarray) -> np.ndarray:
-    """Height above the fitted table plane, ``depth`` in metres, scaled by :data:`HEIGHT_SCALE_M` and
+    """Height above the fitted table surface, ``depth`` in metres, scaled by :data:`HEIGHT_SCALE_M` and
     clipped to -1..1 (float32). Relative to the table, it does not depend on how far the camera is."""
     return np.clip(table_height(depth) / HEIGHT_SCALE_M, -1.0, 1.0).astype(np.float32)
 

@@ -26,6 +26,8 @@ from maskgd.grasp import Grasp, as_array, corners_from_array
 
 IMAGE_SHAPE = (480, 640)
 POINT_CLOUD_UNIT_M = 0.001
+# The focal length, in pixels of the 640x480 frame, of the Kinect that Cornell's frames were taken with.
+KINECT_FOCAL_PX = 575.0
 """Cornell point clouds are in millimetres; depth images are in metres."""
 
 _IMAGE_NAME = re.compile(r"^pcd(\d{4})r\.png$")
@@ -110,10 +112,12 @@ def read_point_cloud_depth(
         raise DatasetError(f"{path}: pixel index outside a {shape[1]}x{shape[0]} image")
     depth = np.zeros(shape[0] * shape[1], dtype=np.float32)
     depth[index] = np.sqrt(column["x"] ** 2 + column["y"] ** 2 + column["z"] ** 2) * unit_m
-    return _inpaint_holes(depth.reshape(shape))
+    return inpaint_holes(depth.reshape(shape))
 
 
-def _inpaint_holes(depth: np.ndarray) -> np.ndarray:
+def inpaint_holes(depth: np.ndarray) -> np.ndarray:
+    """``depth`` with its holes (NaN, zero or negative) filled by OpenCV's inpainting, as GG-CNN's
+    converter fills the pixels a Kinect saw no point at."""
     holes = ~np.isfinite(depth) | (depth <= 0)
     if not holes.any() or holes.all():
         return depth
@@ -125,7 +129,7 @@ def _inpaint_holes(depth: np.ndarray) -> np.ndarray:
 
 
 def write_point_cloud(
-    path: Path, depth: np.ndarray, focal_px: float = 575.0, unit_m: float = POINT_CLOUD_UNIT_M
+    path: Path, depth: np.ndarray, focal_px: float = KINECT_FOCAL_PX, unit_m: float = POINT_CLOUD_UNIT_M
 ) -> None:
     """Write a depth image as a Cornell PCD text file (points along each pixel's viewing ray), so
     that :func:`read_point_cloud_depth` gives the same depth back."""

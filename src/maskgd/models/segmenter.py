@@ -7,7 +7,7 @@ nested dense skip pathway of U-Net++: node ``X[i][j]`` sees every earlier node o
 up-sampled node below. With deep supervision every top node ``X[0][1..4]`` has a head and training
 averages their losses; prediction uses the last.
 
-``inputs``: ``rgb``, or ``rgbh`` with a fourth channel, the height above the table plane that a depth
+``inputs``: ``rgb``, or ``rgbh`` with a fourth channel, the height above the table surface that a depth
 camera gives (:func:`maskgd.segment.height_channel`): the object stands on the table whatever the
 table looks like, which is what lets a small model find it on tables it never saw.
 """

@@ -7,8 +7,9 @@ the work area), and photographs from scikit-image's wheel, read with no download
 gravel, tinted). A training set names the families it is drawn from; a test may hold one out.
 
 :func:`place_distractors` adds what real frames have beside the object: the board's edge with the
-floor beyond it, the corner of a box, a cable. They keep clear of the object and its grasps, and
-the depth image has them too, so the labeller's cue is what a real sensor would give.
+floor beyond it, a board standing at the back (Cornell's wall), the corner of a box, a cable. They
+keep clear of the object and its grasps, and the depth image has them too, so the labeller's cue is
+what a real sensor would give.
 """
 
 from __future__ import annotations
@@ -173,30 +174,33 @@ def make_tables(config: SyntheticConfig) -> list[tuple[np.ndarray, list[np.ndarr
 
 
 # What a distractor does to the depth: the floor beyond the board's edge lies deeper, a box and a
-# cable stand on the table.
-FLOOR_DROP_M, BOX_HEIGHT_M, CABLE_HEIGHT_M = -0.15, 0.06, 0.008
+# cable stand on the table, a wall rises (seen from above at a slant) by up to this per pixel.
+FLOOR_DROP_M, BOX_HEIGHT_M, CABLE_HEIGHT_M, WALL_RISE_M_PER_PX = -0.15, 0.06, 0.008, 0.004
 
 
 def place_distractors(
     rgb: np.ndarray, keep_clear: np.ndarray, rng: np.random.Generator, view: tuple[float, float, float, float]
-) -> list[tuple[np.ndarray, float]]:
+) -> list[tuple[np.ndarray, float | np.ndarray]]:
     """Paint into ``rgb`` (float32, in place) what may lie in view beside the object -- the board's
-    edge with the floor beyond, a box's corner, a cable -- each with some chance and only where it
-    misses ``keep_clear`` (the objects and their grasps). Returns each one's mask and its height
-    above the table in metres, for the depth image."""
+    edge with the floor beyond, a wall at the back, a box's corner, a cable -- each with some chance
+    and only where it misses ``keep_clear`` (the objects and their grasps). Returns each one's mask
+    and its height above the table in metres (a map of the frame's shape where it varies), for the
+    depth image."""
     x0, y0, x1, y1 = view
     placed = []
     if rng.random() < 0.2:  # the board's edge: a straight line through the view, the floor beyond it
-        angle = rng.uniform(0, 2 * np.pi)
-        normal = np.array([np.cos(angle), np.sin(angle)])
-        ys, xs = np.nonzero(keep_clear)
-        reach = float(np.max(xs * normal[0] + ys * normal[1])) + rng.uniform(6, 30)
-        beyond = COLS * normal[0] + ROWS * normal[1] > reach
+        beyond, _ = _beyond_a_line(keep_clear, rng)
         visible = beyond[int(y0) : int(y1), int(x0) : int(x1)].mean()
         if 0.02 < visible < 0.4:
             floor = np.array(hsv_colour(rng, (0.0, 0.6), (0.1, 0.6)), dtype=np.float32)
             rgb[beyond] = floor * (0.85 + 0.3 * smooth_noise(rng, 30))[beyond][..., None]
             placed.append((beyond, FLOOR_DROP_M))
+    if rng.random() < 0.2:  # a board standing at the back, of the table's own material, lit apart
+        beyond, past = _beyond_a_line(keep_clear, rng)
+        visible = beyond[int(y0) : int(y1), int(x0) : int(x1)].mean()
+        if 0.02 < visible < 0.3:
+            rgb[beyond] = (rgb[beyond] * rng.uniform(0.85, 1.15)).clip(0, 255)
+            placed.append((beyond, rng.uniform(0.25, 1.0) * WALL_RISE_M_PER_PX * past))
     if rng.random() < 0.15:  # a box's corner, coming into view from outside it
         corner = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
         side = rng.uniform(80, 200)
@@ -225,3 +229,14 @@ def place_distractors(
             rgb[mask] = np.array(hsv_colour(rng, (0.0, 0.9), (0.05, 0.9)), dtype=np.float32)
             placed.append((mask, CABLE_HEIGHT_M))
     return placed
+
+
+def _beyond_a_line(keep_clear: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The side of a random straight line that ``keep_clear`` lies off, a few pixels clear of it, and
+    each pixel's distance past the line (float32, 0 on the near side)."""
+    angle = rng.uniform(0, 2 * np.pi)
+    normal = np.array([np.cos(angle), np.sin(angle)])
+    ys, xs = np.nonzero(keep_clear)
+    reach = float(np.max(xs * normal[0] + ys * normal[1])) + rng.uniform(6, 30)
+    past = COLS * normal[0] + ROWS * normal[1] - reach
+    return past > 0, np.maximum(past, 0).astype(np.float32)

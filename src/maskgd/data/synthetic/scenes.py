@@ -1,9 +1,10 @@
 """Scenes of the synthetic dataset, written in the real Cornell layout, so that the real reader is
 what runs.
 
-Each scene is one object on a table inside the work area, seen from above at 640x480; each object
-appears in several images in different poses (turned, moved anywhere in the work area, a little
-foreshortened), so an object-wise split means something. Each scene stands on a table of one of
+Each scene is one object on a table inside the work area, seen from above at 640x480 (its depth as
+a tilted Kinect would see it, :func:`.camera.sense_depth`); each object appears in several images
+in different poses (turned, moved anywhere in the work area, a little foreshortened), so an
+object-wise split means something. Each scene stands on a table of one of
 the configured families, with what else lies in view (:func:`.backgrounds.place_distractors`) and
 what light and the camera add (:mod:`.camera`). The object, its pose, its grasps, the distractors
 and the light are drawn from streams that do not depend on the family, so the same seed rendered
@@ -26,7 +27,7 @@ import numpy as np
 from maskgd.data.cornell import image_folder, write_point_cloud, write_rectangles
 from maskgd.data.images import write_depth, write_mask, write_rgb
 from maskgd.data.synthetic.backgrounds import Table, make_tables, place_distractors
-from maskgd.data.synthetic.camera import cast_shadow, expose
+from maskgd.data.synthetic.camera import cast_shadow, expose, sense_depth
 from maskgd.data.synthetic.config import (
     CAMERA,
     HEIGHT,
@@ -37,13 +38,12 @@ from maskgd.data.synthetic.config import (
     SyntheticConfig,
     stream,
 )
-from maskgd.data.synthetic.drawing import COLS, ROWS, fill, place, smooth_noise
+from maskgd.data.synthetic.drawing import fill, place, smooth_noise
 from maskgd.data.synthetic.labels import find_grasps
 from maskgd.data.synthetic.objects import ObjectSpec, make_object, texture
 from maskgd.grasp import Grasp
 from maskgd.parallel import process_pool
 
-_TABLE_DEPTH_M = 0.70 + 0.00006 * (ROWS - HEIGHT / 2) + 0.00002 * (COLS - WIDTH / 2)
 # The view a default 320-pixel centre crop sees: where distractors are put to be seen.
 _CROP_VIEW = (WIDTH / 2 - 160, HEIGHT / 2 - 160, WIDTH / 2 + 160, HEIGHT / 2 + 160)
 
@@ -53,7 +53,8 @@ class Scene:
     image_id: int
     object_id: int
     rgb: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray  # what the sensor gives of ``heights`` (:func:`.camera.sense_depth`)
+    heights: np.ndarray  # metres above the table, the truth the depth is made from
     mask: np.ndarray
     background_id: int  # the table, an index of config.tables
     family: str
@@ -104,14 +105,14 @@ def render_scene(config: SyntheticConfig, index: int, tables: list[Table]) -> Sc
     else:
         raise RuntimeError(f"scene {index}: no pose of object {obj.object_id} ({obj.shape}) gave two grasps")
     background_id = pick_table(config, index)
-    rgb, depth, instances = _paint(
-        config, stream(config, CAMERA, index), [(obj, parts, grasps)], tables[background_id], rng
-    )
+    camera = stream(config, CAMERA, index)
+    rgb, heights, instances = _paint(config, camera, [(obj, parts, grasps)], tables[background_id], rng)
     return Scene(
         image_id=config.first_image_id + index,
         object_id=obj.object_id,
         rgb=rgb,
-        depth=depth,
+        depth=sense_depth(heights, camera),
+        heights=heights,
         mask=instances > 0,
         background_id=background_id,
         family=config.tables[background_id][0],
@@ -127,9 +128,10 @@ def _paint(
     table: Table,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """RGB, depth and instance labels (1, 2, ... in ``placed`` order) of objects on a table. The
-    objects' surfaces draw from the scene's stream ``rng``; the table's tint, the distractors and
-    the light from ``camera``, so neither depends on the table family."""
+    """RGB, heights above the table (metres) and instance labels (1, 2, ... in ``placed`` order) of
+    objects on a table. The objects' surfaces draw from the scene's stream ``rng``; the table's tint,
+    the distractors and the light from ``camera`` (then the depth sensor, from the same stream), so
+    none depends on the table family."""
     instances = np.zeros((HEIGHT, WIDTH), dtype=np.uint8)
     surfaces = []
     for number, (obj, parts, _) in enumerate(placed, 1):
@@ -157,16 +159,15 @@ def _paint(
         scene[window][mask[window]] = surface[mask[window]]
     rgb = expose(scene, camera)
 
-    depth = _TABLE_DEPTH_M.copy()
+    heights = np.zeros((HEIGHT, WIDTH), dtype=np.float32)
     for part in table_distractors:
-        depth[fill([part])] -= 0.01
+        heights[fill([part])] += 0.01
     for mask, height_m in in_view:
-        depth[mask & ~objects] -= height_m
+        shown = mask & ~objects
+        heights[shown] += np.broadcast_to(height_m, heights.shape)[shown]
     for number, (obj, _, _) in enumerate(placed, 1):
-        depth[instances == number] -= obj.height_m
-    depth += 0.0008 * rng.standard_normal(depth.shape, dtype=np.float32)
-    depth = (np.round(depth * 1000) / 1000).astype(np.float32)  # a sensor's millimetre steps
-    return rgb, depth, instances
+        heights[instances == number] += obj.height_m
+    return rgb, heights, instances
 
 
 # Where multi-object scenes put their objects: inside the default 320-pixel centre crop, with a margin.
@@ -225,7 +226,9 @@ def render_multi_object_scene(
         if grasps:
             kept.append((obj, parts, grasps))
     background_id = pick_table(config, index)
-    rgb, depth, instances = _paint(config, stream(config, MULTI_OBJECT, index, 2), kept, tables[background_id], rng)
+    camera = stream(config, MULTI_OBJECT, index, 2)
+    rgb, heights, instances = _paint(config, camera, kept, tables[background_id], rng)
+    depth = sense_depth(heights, camera)
     objects = [PlacedObject(o.object_id, number, g) for number, (o, _, g) in enumerate(kept, 1)]
     family = config.tables[background_id][0]
     return MultiObjectScene(config.first_image_id + index, rgb, depth, instances, background_id, family, objects)

@@ -1,0 +1,134 @@
+"""The table under the objects, from a depth image: the surface it makes and every pixel's height above it.
+
+The table is the largest smooth surface in view, but not a plane in pixel-and-depth coordinates.
+Cornell's camera looks at the board obliquely, and its ``d.tiff`` files hold each point's range
+(its distance from the camera, as GG-CNN's converter writes them), not its depth along the optical
+axis: a flat board then curves in both directions (on the official pcd0100 a plane fitted to the
+bare board leaves 23 mm of residual, so half the board stands "above" it, and a quadric leaves a
+quarter of it more than 5 mm off). A cubic in the pixel coordinates holds for range and depth alike
+and for any tilt a camera over a table has. It is found by RANSAC (scikit-image's, seeded, so
+the same image gives the same surface), since the object, the floor beyond the board's edge and a
+wall behind it must not pull the fit, then refined by least squares on its inliers
+(:func:`fit_table`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from skimage.measure import ransac
+
+# Grid points the surface is fitted on: about this many along the shorter side.
+_GRID = 60
+_SEED = 0
+# Below this many valid grid points a cubic's ten coefficients are not worth fitting.
+_MIN_PIXELS = 50
+# A lower-order surface is preferred where it keeps this share of the cubic's inliers.
+_SIMPLER_SUPPORT = 0.99
+
+
+# The cubic's terms x^i y^j, i + j <= 3, and the lower-order ones among them.
+_POWERS = [(i, j) for i in range(4) for j in range(4 - i)]
+_CUBIC = list(range(len(_POWERS)))
+_QUADRIC = [k for k, (i, j) in enumerate(_POWERS) if i + j <= 2]
+_PLANE = [k for k, (i, j) in enumerate(_POWERS) if i + j <= 1]
+
+
+def _terms(cols: np.ndarray, rows: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The cubic's ten terms at pixels ``(cols, rows)``, in coordinates scaled by the frame's width so
+    that the coefficients are of one order."""
+    height, width = shape
+    x, y = (cols - width / 2) / width, (rows - height / 2) / width
+    return np.stack([x**i * y**j for i, j in _POWERS], axis=-1)
+
+
+@dataclass(frozen=True)
+class Surface:
+    """``depth = terms @ coefficients`` over the terms a fit used: what :func:`skimage.measure.ransac`
+    fits, its data ``(terms, depths)``."""
+
+    coefficients: np.ndarray
+
+    @classmethod
+    def from_estimate(cls, terms: np.ndarray, depths: np.ndarray) -> Surface | None:
+        coefficients, _, rank, _ = np.linalg.lstsq(terms, depths, rcond=None)
+        return cls(coefficients) if rank == terms.shape[1] else None
+
+    def residuals(self, terms: np.ndarray, depths: np.ndarray) -> np.ndarray:
+        return np.abs(terms @ self.coefficients - depths)
+
+
+@dataclass(frozen=True)
+class TableSurface:
+    """The table as a cubic in the pixel coordinates of a frame of ``shape``; ``support``: the share
+    of the fitted grid within the inlier band of it."""
+
+    coefficients: np.ndarray
+    shape: tuple[int, int]
+    support: float
+
+    def depth(self) -> np.ndarray:
+        """The surface's depth at every pixel of the frame."""
+        rows, cols = np.mgrid[0 : self.shape[0], 0 : self.shape[1]].astype(np.float64)
+        return _terms(cols, rows, self.shape) @ self.coefficients
+
+
+def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares on ``inliers`` over each step's terms, then the points within its band of the
+    fit are the next inliers; returns the last fit's cubic coefficients and inliers."""
+    for band, columns in steps:
+        fit = Surface.from_estimate(terms[inliers][:, columns], depths[inliers])
+        if fit is None:
+            break
+        inliers = fit.residuals(terms[:, columns], depths) < band
+        coefficients = np.zeros(len(_POWERS))
+        coefficients[columns] = fit.coefficients
+    return coefficients, inliers
+
+
+def fit_table(depth: np.ndarray, inlier_m: float = 0.005, trials: int = 300) -> TableSurface:
+    """The table's surface in ``depth`` (metres; zero, negative or NaN where unknown), fitted on a
+    grid of the frame from two starts, the one that ends with the more points within ``inlier_m``
+    kept: a cubic by RANSAC (its band twice ``inlier_m``), which finds a board that curves across
+    the whole frame, and a plane by RANSAC in a band six times as wide, grown to a quadric and then a
+    cubic, which finds a table that a step (the floor beyond its edge) cuts, where a cubic sampled
+    at random straddles the two."""
+    shape = depth.shape
+    step = max(1, min(shape) // _GRID)
+    rows, cols = np.mgrid[0 : shape[0] : step, 0 : shape[1] : step]
+    samples = depth[::step, ::step].astype(np.float64)
+    valid = np.isfinite(samples) & (samples > 0)
+    if valid.sum() < _MIN_PIXELS:
+        raise ValueError(f"the depth image has fewer than {_MIN_PIXELS} valid pixels: no table surface can be fitted")
+    terms = _terms(cols[valid].astype(np.float64), rows[valid].astype(np.float64), shape)
+    depths = samples[valid]
+    starts = []
+    cubic, cubic_inliers = ransac((terms, depths), Surface, len(_CUBIC), 2 * inlier_m, max_trials=trials, rng=_SEED)
+    if cubic is not None:
+        starts.append(_grow(terms, depths, cubic_inliers, [(inlier_m, _CUBIC)] * 3))
+    plane_terms = terms[:, _PLANE]
+    plane, plane_inliers = ransac(
+        (plane_terms, depths), Surface, len(_PLANE), 6 * inlier_m, max_trials=trials, rng=_SEED
+    )
+    if plane is not None:
+        ladder = [(3 * inlier_m, _QUADRIC), (1.6 * inlier_m, _CUBIC), (inlier_m, _CUBIC), (inlier_m, _CUBIC)]
+        starts.append(_grow(terms, depths, plane_inliers, ladder))
+    if not starts:
+        raise ValueError("no table surface fits the depth image")
+    coefficients, inliers = max(starts, key=lambda start: start[1].sum())
+    # The simplest surface that holds as many of the table's points: beyond them (the floor past the
+    # board's edge) a cubic that nothing holds bends away, and a plane does not.
+    for columns in (_PLANE, _QUADRIC):
+        simpler, simpler_inliers = _grow(terms, depths, inliers, [(inlier_m, columns)] * 2)
+        if simpler_inliers.sum() >= _SIMPLER_SUPPORT * inliers.sum():
+            coefficients, inliers = simpler, simpler_inliers
+            break
+    return TableSurface(coefficients, shape, float(inliers.mean()))
+
+
+def table_height(depth: np.ndarray, inlier_m: float = 0.005) -> np.ndarray:
+    """Height above the table (:func:`fit_table`) of every pixel, in the depth's units, 0 where the
+    depth is unknown. Along each pixel's ray for range images, which scales it by the ray's slant."""
+    raised = fit_table(depth, inlier_m).depth() - depth  # the camera looks down: nearer is higher
+    return np.where(np.isfinite(raised) & (depth > 0), raised, 0).astype(np.float32)

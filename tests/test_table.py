@@ -1,0 +1,90 @@
+import numpy as np
+import pytest
+
+from maskgd.data.cornell import read_rectangles
+from maskgd.data.images import read_depth
+from maskgd.grasp import as_array, corners_from_array
+from maskgd.table import fit_table, table_height
+
+from conftest import REALDATA, require
+
+CORNELL_OFFICIAL = REALDATA / "cornell_01_XiongCaiyu_Tensorrt-robotic-grasping" / "01"
+
+
+def oblique_range_image(tilt_deg: float, box_height_m: float, focal_px: float = 525.0):
+    """A board 0.8 m from a pinhole camera tilted ``tilt_deg`` from looking straight down, as range
+    (distance from the camera, as Cornell's ``d.tiff``), with a box of ``box_height_m`` on it; and
+    the box's true height along each ray."""
+    rows, cols = np.mgrid[0:240, 0:320].astype(np.float64)
+    rays = np.stack([(cols - 160) / focal_px, (rows - 120) / focal_px, np.ones_like(rows)], axis=-1)
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    tilt = np.radians(tilt_deg)
+    normal = np.array([0.0, np.sin(tilt), np.cos(tilt)])  # towards the board, from the camera
+    slant = rays @ normal
+    box = np.zeros(rows.shape, dtype=bool)
+    box[100:140, 140:190] = True
+    depth = np.where(box, 0.8 - box_height_m, 0.8) / slant
+    return depth.astype(np.float32), box, box_height_m / slant
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 45.0])
+def test_table_height_on_an_oblique_range_image(tilt_deg):
+    """A plane or a quadric fails here (at 45 degrees their residual reaches centimetres at the
+    corners); so does a fit that the box pulls."""
+    depth, box, expected = oblique_range_image(tilt_deg, 0.04)
+    height = table_height(depth)
+    assert np.abs(height[~box]).max() < 0.002
+    assert np.abs(height[box] - expected[box]).max() < 0.002
+
+
+def test_table_height_of_a_plane_with_an_object():
+    rows, cols = np.mgrid[0:120, 0:160].astype(np.float32)
+    depth = 0.7 + 0.0005 * rows - 0.0002 * cols
+    depth[40:70, 60:100] -= 0.04
+    height = table_height(depth)
+    assert np.allclose(height[40:70, 60:100], 0.04, atol=1e-5)
+    assert np.abs(height[:30]).max() < 1e-5
+
+
+def test_same_depth_same_surface():
+    depth, _, _ = oblique_range_image(30.0, 0.03)
+    depth += np.random.default_rng(0).normal(0, 0.001, depth.shape).astype(np.float32)
+    assert np.array_equal(fit_table(depth).coefficients, fit_table(depth).coefficients)
+
+
+def test_unknown_depth_is_an_error():
+    with pytest.raises(ValueError, match="fewer than 50 valid pixels"):
+        fit_table(np.full((40, 40), np.nan, dtype=np.float32))
+
+
+def test_the_official_cornell_board_is_flat_and_the_object_stands_on_it():
+    """pcd0100 (a remote control on the board): a plane fitted to the range image leaves half the board
+    more than 5 mm "above" itself, which the labeller took for the object."""
+    frames = require(CORNELL_OFFICIAL)
+    depth = read_depth(frames / "pcd0100d.tiff")
+    grasps, _ = read_rectangles(frames / "pcd0100cpos.txt")
+    height = table_height(depth)
+    corners = corners_from_array(as_array(grasps)).reshape(-1, 2)
+    (left, top), (right, bottom) = corners.min(axis=0).astype(int), corners.max(axis=0).astype(int)
+    centres = np.round(as_array(grasps)[:, :2]).astype(int)
+    board = np.zeros(depth.shape, dtype=bool)
+    board[160:460, 120:520] = True  # below the wall at the back, inside the board's edges
+    near_object = np.zeros(depth.shape, dtype=bool)
+    near_object[top - 20 : bottom + 20, left - 20 : right + 20] = True
+    assert np.mean(np.abs(height[board & ~near_object]) > 0.005) < 0.05
+    assert np.median(height[centres[:, 1], centres[:, 0]]) > 0.01
+
+
+def test_table_height_where_the_floor_cuts_the_table():
+    """The board's edge across the frame, the floor 15 cm below beyond it on a third of the view: a
+    cubic sampled at random alone straddles the two (a quarter of this table off by more than 4 mm)."""
+    rows, cols = np.mgrid[0:480, 0:640].astype(np.float32)
+    depth = 0.7 + 0.00006 * (rows - 240) + 0.00002 * (cols - 320)
+    floor = cols > 400 + 0.1 * rows
+    depth[floor] += 0.15
+    depth[200:260, 250:330] -= 0.03  # the object
+    depth += np.random.default_rng(0).normal(0, 0.0008, depth.shape).astype(np.float32)
+    height = table_height(depth)
+    table = ~floor
+    table[200:260, 250:330] = False
+    assert np.mean(np.abs(height[table]) > 0.004) < 0.01
