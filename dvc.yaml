@@ -206,6 +206,7 @@ stages:
       - data/splits/${dataset}
       - data/prepared/${dataset}
       - data/segmented/${dataset}
+      - data/real_frames
     params:
       - evaluate
       - split

@@ -198,10 +198,20 @@ evaluate:
   heuristic:           # the principal-axis baseline's fixed rectangle, in view pixels
     opening: 25
     jaw: 12
-  # Zero-shot check on real frames that no stage trains on (null path: none; an absent folder is
-  # skipped with the reason). crop: the side of the frame's centred square that shows what the
-  # training crop showed, so objects come at the scale the models learned (see maskgd predict --crop).
+  # Zero-shot check on sets of real frames that no stage trains on ([]: none; an absent folder is
+  # skipped with the reason), each a block of metrics/evaluate.json by its name. format: the folder's
+  # reader; crop: the side of the frame's centred square that shows what the training crop showed, so
+  # objects come at the scale the models learned (see maskgd predict --crop). objects: for a folder
+  # that does not say which object a frame shows, a grouping file (maskgd.data.grouping), and role:
+  # the objects whose frames the set reports.
   real_frames:
-    path: ../shared/realdata/jacquard_samples_SteveHao74_ggcnn_shahao/Jacquard_Samples
-    format: jacquard
-    crop: 1024
+    - name: jacquard
+      path: ../shared/realdata/jacquard_samples_SteveHao74_ggcnn_shahao/Jacquard_Samples
+      format: jacquard
+      crop: 1024
+    - name: cornell        # the official frames, without true masks: no true-mask rows, no IoU
+      path: ../shared/realdata/cornell_01_XiongCaiyu_Tensorrt-robotic-grasping
+      format: cornell
+      crop: 320
+      objects: data/real_frames/cornell_01_objects.csv   # grouped by eye: no z.txt comes with them
+      role: test           # the frames this set reports; the file's validation objects are kept apart for choices

@@ -3,8 +3,9 @@ has run: what a knob does, without re-running the pipeline.
 
 ``segmenter``: the segmenter trained as the train_segmenter stage trains it (same DataModule, same
 LightningModule) with ``-S`` overrides of ``train_segmenter``; prints its mask IoU on the validation
-views, on the test views per table family, on the held-out family's views and on the real frames of
-``evaluate.real_frames``. ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it
+views, on the test views per table family, on the held-out family's views and on each set of real
+frames of ``evaluate.real_frames`` (there also the masks' share of the view, all a set without true
+masks gives). ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it
 (on views whitened with their labelled masks, Lightning's validation on the segmenter's), with ``-S``
 overrides of ``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy
 on the validation and test views whitened with their true masks, per shape too. ``--augment
@@ -39,7 +40,16 @@ from maskgd.augment import AppearanceConfig
 from maskgd.data.prepared import read_view_config
 from maskgd.data.synthetic import SyntheticConfig, read_image_families
 from maskgd.data.synthetic.objects import make_object
-from maskgd.evaluation import Methods, load_real_frames, predicted_part, read_part, view_ious, view_part
+from maskgd.evaluation import (
+    Methods,
+    load_real_frames,
+    mask_area_fraction,
+    predicted_part,
+    read_part,
+    real_frame_sets,
+    view_ious,
+    view_part,
+)
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
@@ -122,11 +132,14 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
             for record, iou in zip(records, ious, strict=True):
                 by_family.setdefault(families[record.sample_id], []).append(iou)
     figures["test_by_family"] = {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())}
-    frames = params["evaluate"]["real_frames"]
-    if frames and frames.get("path"):
-        source = (project / frames["path"]).resolve()
-        data = load_real_frames(source, frames["format"], frames["crop"], read_view_config(prepared), network)
-        figures["real_frames"] = mean_mask_iou(data["predicted_masks"], data["true_masks"])
+    # Per set of real frames: the masks' IoU (None without true masks) and their share of the view.
+    for frames in real_frame_sets(params["evaluate"]["real_frames"], project):
+        data = load_real_frames(frames, read_view_config(prepared), network)
+        masks = data["predicted_masks"]
+        figures.setdefault("real_frames", {})[frames.name] = {
+            "mask_iou": mean_mask_iou(masks, data["true_masks"]) if "true_masks" in data else None,
+            "mask_area_fraction": mask_area_fraction(masks),
+        }
     return figures
 
 

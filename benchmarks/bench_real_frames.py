@@ -1,15 +1,17 @@
 """Where the methods miss on the real frames of the zero-shot check (``evaluate.real_frames``), and why.
 
-For a project whose default `dvc repro` has run (a `bench_repro.py --keep DIR` clone), the frames are
-read and framed as its evaluate stage reads them, and each method's top-1 is put beside the frame's
+For a project whose default `dvc repro` has run (a `bench_repro.py --keep DIR` clone), each set's frames
+are read and framed as its evaluate stage reads them, and each method's top-1 is put beside the frame's
 labelled grasps: Mask-GD with the segmenter's and with the true masks (the opening check as the stage
-sets it), the whole-image detector and the principal-axis heuristic. A miss is put down to one cause:
+sets it), the whole-image detector and the principal-axis heuristic on the true masks; a set without
+true masks (Cornell's official frames) has the heuristic on the predicted masks instead and no
+true-mask rows. A miss is put down to one cause:
 `no grasp`; `angle` (the labelled grasps that overlap the top-1 by more than the Jaccard threshold are
 all beyond the angle, or none is within it); or `overlap` (those within the angle overlap it too little),
 for which the top-1's opening and jaw are printed beside those of the labelled grasp within the angle
 that overlaps it most, and the frame's median labelled opening and jaw (view pixels).
 
-    python benchmarks/bench_real_frames.py DIR
+    python benchmarks/bench_real_frames.py DIR [--set cornell]
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from maskgd.evaluation import Methods, load_real_frames
+from maskgd.evaluation import Methods, RealFrameSet, load_real_frames, real_frame_sets
 from maskgd.grasp import Grasp, angle_difference, as_array
 from maskgd.metrics import MAX_ANGLE, MIN_JACCARD, jaccard_matrix
 from maskgd.models.opening import OpeningCheckConfig
@@ -55,22 +57,16 @@ def diagnose(prediction: Grasp | None, truths: list[Grasp]) -> dict:
     return row
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("project", type=Path, help="a project whose default dvc repro has run")
-    project = parser.parse_args().project.resolve()
-    params = yaml.safe_load((project / "params.yaml").read_text())
-    stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
-    frames = stage["real_frames"]
-    models = project / "models"
-    opening = OpeningCheckConfig(**stage["opening_check"])
-    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=stage["turns"], opening=opening)
-    whole = QuarterTurnEnsemble(load_trained(GraspLitModule, models / "grasp_whole_image").model, stage["turns"], bins)
-    # A relative path is the evaluate stage's, which runs in the project.
-    source = (project / Path(frames["path"]).expanduser()).resolve()
-    data = load_real_frames(source, frames["format"], frames["crop"], pipeline.view, pipeline.segmenter)
-    methods = Methods(bins, pipeline.detect, whole, stage["heuristic"])
-    predictions = methods.predict_all(data, ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic_gt_mask"))
+# The rows diagnosed on a set with true masks (the heuristic on them: on the predicted ones it adds
+# nothing), and on one without.
+WITH_TRUE_MASKS = ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic_gt_mask")
+WITHOUT_TRUE_MASKS = ("maskgd", "whole_image", "heuristic")
+
+
+def diagnose_set(frames: RealFrameSet, pipeline: Pipeline, methods: Methods) -> dict:
+    """Each frame of a set, each row's hit or miss and its cause, and the misses summed up."""
+    data = load_real_frames(frames, pipeline.view, pipeline.segmenter)
+    predictions = methods.predict_all(data, WITH_TRUE_MASKS if "true_masks" in data else WITHOUT_TRUE_MASKS)
     rows = []
     for i, truths in enumerate(data["truths"]):
         array = as_array(truths)
@@ -91,15 +87,36 @@ def main() -> None:
         }
         for method in predictions
     }
+    return {
+        "frames": str(frames.path),
+        "crop": frames.crop,
+        "frames_skipped": [{"path": str(s.path), "reason": s.reason} for s in data["skipped"]],
+        "summary": summary,
+        "per_frame": rows,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("project", type=Path, help="a project whose default dvc repro has run")
+    parser.add_argument("--set", dest="names", action="append", help="only this set of real frames (repeatable)")
+    args = parser.parse_args()
+    project = args.project.resolve()
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
+    models = project / "models"
+    opening = OpeningCheckConfig(**stage["opening_check"])
+    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=stage["turns"], opening=opening)
+    whole = QuarterTurnEnsemble(load_trained(GraspLitModule, models / "grasp_whole_image").model, stage["turns"], bins)
+    methods = Methods(bins, pipeline.detect, whole, stage["heuristic"])
+    # Relative paths are the evaluate stage's, which runs in the project.
+    sets = [s for s in real_frame_sets(stage["real_frames"], project) if not args.names or s.name in args.names]
     report = {
         "benchmark": "real-frame misses, zero-shot",
         **context(),
         "project": str(project),
-        "frames": str(source),
-        "crop": frames["crop"],
         "view_size": pipeline.view.size,
-        "summary": summary,
-        "per_frame": rows,
+        "sets": {frames.name: diagnose_set(frames, pipeline, methods) for frames in sets},
     }
     print(json.dumps(report, indent=1))
 

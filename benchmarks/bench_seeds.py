@@ -27,7 +27,9 @@ HEADLINE = [
     (block, method)
     for block in ("image_wise", "object_wise", "background_shift")
     for method in ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic", "heuristic_gt_mask")
-] + [("multi_object", "maskgd"), ("multi_object", "whole_image_on_target"), ("real_frames", "maskgd")]
+] + [("multi_object", "maskgd"), ("multi_object", "whole_image_on_target")]
+# The sets of real frames the default params.yaml names (evaluate.real_frames), each a block of its own.
+REAL_FRAME_SETS = ("jacquard", "cornell")
 
 
 def run_seed(clone: Path, seed: int) -> dict:
@@ -43,7 +45,10 @@ def run_seed(clone: Path, seed: int) -> dict:
     figures = {f"{block}.{method}": metrics.get(block, {}).get(method) for block, method in HEADLINE}
     figures["segmentation_iou"] = metrics.get("segmentation_iou")
     figures["segmentation_iou_background_shift"] = metrics.get("segmentation_iou_background_shift")
-    figures["segmentation_iou_real_frames"] = metrics.get("real_frames", {}).get("segmentation_iou")
+    for name in REAL_FRAME_SETS:
+        real = metrics.get("real_frames", {}).get(name, {})
+        figures[f"real_frames.{name}.maskgd"] = real.get("maskgd")
+        figures[f"segmentation_iou_real_frames.{name}"] = real.get("segmentation_iou")
     return {"seed": seed, "seconds": round(time.perf_counter() - start, 1), "figures": figures}
 
 

@@ -43,7 +43,8 @@ PAPER = {
     "image_wise": "95.9 (Cornell)",
     "object_wise": "96.1 (Cornell)",
     "background_shift": "97.1 -> 96.8 (Jacquard -> Cornell)",
-    "real": "97.1 (Jacquard, trained on it)",
+    "real_jacquard": "97.1 (Jacquard, trained on it)",
+    "real_cornell": "95.9 (Cornell image-wise, trained on it)",
 }
 PAPER_WHOLE_IMAGE = {"background_shift": "93.6 -> 89.4 (Jacquard -> Cornell)"}
 PAPER_FPS = 9.43
@@ -72,30 +73,10 @@ def with_difference(difference: list[float]) -> str:
 
 
 def real_frame_sets(metrics: dict) -> list[tuple[str, dict]]:
-    """The real-frame sets the evaluate stage scored, as ``(name, block)``: one block with the method
-    keys, a mapping of named blocks, or a list of blocks; skipped sets keep their ``skipped`` reason."""
-    real = metrics.get("real_frames")
-    if not real:
-        return []
-    if isinstance(real, list):
-        named = [(_name_of(block), block) for block in real]
-    elif "maskgd" in real or "skipped" in real:
-        named = [(_name_of(real), real)]
-    else:
-        named = [(_name_from_path(name), block) for name, block in real.items() if isinstance(block, dict)]
-    return named
-
-
-def _name_of(block: dict) -> str:
-    return block.get("name") or _name_from_path(block.get("path") or block.get("skipped", ""))
-
-
-def _name_from_path(path: str) -> str:
-    lowered = path.lower()
-    for dataset in ("jacquard", "cornell"):
-        if dataset in lowered:
-            return dataset.capitalize()
-    return Path(path.split(":")[0]).name or "real"
+    """The sets of real frames the evaluate stage scored (``metrics["real_frames"]``, blocks by set
+    name), as ``(name, block)`` with the name as the tables print it (``Jacquard``); a skipped set
+    keeps its ``skipped`` reason."""
+    return [(name.capitalize(), block) for name, block in metrics.get("real_frames", {}).items()]
 
 
 def _count(block: dict, unit: str = "frames") -> str:
@@ -123,7 +104,8 @@ def render_table(metrics: dict, segment: dict) -> str:
         if "skipped" in block:
             skipped.append(f"{name}: {block['skipped']}")
         else:
-            columns.append(("real", f"the {name} frames", f"real {name} frames, zero-shot ({_count(block)})", block))
+            title = f"real {name} frames, zero-shot ({_count(block)})"
+            columns.append((f"real_{name.lower()}", f"the {name} frames", title, block))
     multi = metrics.get("multi_object")
     if multi:
         columns.append(("multi_object", "multi-object", f"multi-object scenes ({_count(multi, 'targets')})", multi))
@@ -148,7 +130,7 @@ def render_table(metrics: dict, segment: dict) -> str:
     }
     cells = []
     for kind, _, _, block in columns:
-        iou = block.get("segmentation_iou") if kind == "real" else ious.get(kind)
+        iou = block.get("segmentation_iou") if kind.startswith("real_") else ious.get(kind)
         cells.append(f"{iou:.3f}" if iou is not None else "-")
     lines.append("| segmenter's mask IoU | " + " | ".join(cells) + " |")
     paper = [PAPER.get(kind, "-") for kind, _, _, _ in columns]
@@ -180,6 +162,17 @@ def render_table(metrics: dict, segment: dict) -> str:
             f"(segment {latency['segment']} ms + detect {latency['detect']} ms a view; the paper: "
             f"{PAPER_FPS} FPS on a GPU)."
         )
+    notes += [
+        f"The {name} frames have no true masks (no true-mask rows, no IoU); "
+        + (
+            f"the column holds the frames of the {block['role']} objects of `{block['object_grouping']}`; "
+            if "role" in block
+            else ""
+        )
+        + f"the predicted masks cover {pct(block['mask_area_fraction'])}% of the view on average."
+        for name, block in real_frame_sets(metrics)
+        if "true_masks" in block  # what a set without true masks says of them
+    ]
     notes += [f"Real frames skipped: {reason}." for reason in skipped]
     return "\n".join([*lines, "", *(textwrap.fill(note, 110, break_on_hyphens=False) for note in notes)])
 

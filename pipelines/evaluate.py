@@ -7,7 +7,8 @@ objects, paired differences against the baselines, and stricter readings of the 
 paired scene by scene. Multi-object scenes (intervals over scenes) compare Mask-GD with the
 whole-image detector told the target too. The pooled test and the background shift are also taken apart
 by table family (the same scenes on their own tables and on the held-out one, with the segmenter's IoU),
-and, zero-shot, the same rows are scored on real frames (``evaluate.real_frames``) that no stage trained on.
+and, zero-shot, the same rows are scored on each set of real frames (``evaluate.real_frames``) that no stage
+trained on (a set without true masks has no true-mask rows).
 The tests are :mod:`maskgd.evaluation`'s; this script chooses them, writes what they give and promotes.
 """
 
@@ -26,6 +27,7 @@ from maskgd.evaluation import (
     Methods,
     flatten,
     measure_latency,
+    real_frame_sets,
     render_report,
     score_background_shift,
     score_multi_object,
@@ -75,10 +77,14 @@ def main() -> None:
     if (prepared / "background_shift" / INDEX).exists():
         shifted = split_params["background_shift"]
         metrics |= score_background_shift(methods, prepared, segmented, families, seed, shifted, tests.successes)
-    # Zero-shot on real frames: nothing trained on them; skipped, with the reason, where they are absent.
-    frames = stage["real_frames"]
-    if frames and frames.get("path"):
-        metrics["real_frames"] = score_real_frames(methods, frames, deployable, seed)
+    # Zero-shot on each set of real frames: nothing trained on them; a set is skipped, with the reason,
+    # where its frames are absent.
+    real = {
+        frames.name: score_real_frames(methods, frames, deployable, seed)
+        for frames in real_frame_sets(stage["real_frames"])
+    }
+    if real:
+        metrics["real_frames"] = real
     multi_dir = Path("data/splits") / name / "multi_object"
     if multi_dir.exists():
         top_k = params["train_grasp"]["model"]["detections_per_img"]

@@ -19,4 +19,4 @@ train_grasp.lr: 0.0003
 train_grasp.warmup_steps: 10
 train_grasp.max_epochs: 4
 # The real frames are the training data here: no zero-shot check on frames that trained.
-evaluate.real_frames.path: null
+evaluate.real_frames: []

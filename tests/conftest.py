@@ -24,6 +24,8 @@ REPO = Path(__file__).resolve().parents[1]
 REALDATA = Path(os.environ.get("MASKGD_REALDATA", REPO.parent / "shared" / "realdata"))
 JACQUARD_SAMPLES = REALDATA / "jacquard_samples_SteveHao74_ggcnn_shahao" / "Jacquard_Samples"
 CORNELL_FRAMES = REALDATA / "cornell_ivalab_grasp_annotation_tool" / "data"
+# The official Cornell frames pcd0100-pcd0160, without z.txt: data/real_frames groups them by object.
+CORNELL_OFFICIAL = REALDATA / "cornell_01_XiongCaiyu_Tensorrt-robotic-grasping"
 
 SMALL_SYNTHETIC = SyntheticConfig(images=12, images_per_object=3, seed=7, tables_per_family=2)
 
@@ -50,6 +52,11 @@ def jacquard_root() -> Path:
 @pytest.fixture(scope="session")
 def cornell_frames() -> Path:
     return require(CORNELL_FRAMES)
+
+
+@pytest.fixture(scope="session")
+def cornell_official() -> Path:
+    return require(CORNELL_OFFICIAL)
 
 
 @pytest.fixture(scope="session")
@@ -116,8 +123,10 @@ def make_project(copy: Path, workers: int = 1) -> Path:
     params = yaml.safe_load((copy / "params.yaml").read_text())
     synthetic = dict(images=10, images_per_object=2, tables_per_family=2, workers=workers)
     params["datasets"]["synthetic"]["synthetic"].update(synthetic)
-    # The copy lies elsewhere: the real frames by their absolute path (absent, the check is skipped).
-    params["evaluate"]["real_frames"]["path"] = str(JACQUARD_SAMPLES)
+    # The copy lies elsewhere: the real frames by their absolute path (absent, the set is skipped).
+    real = {"jacquard": JACQUARD_SAMPLES, "cornell": CORNELL_OFFICIAL}
+    for frames in params["evaluate"]["real_frames"]:
+        frames["path"] = str(real[frames["name"]])
     params["mask_label"]["workers"] = params["augment"]["workers"] = workers
     params["augment"]["copies"] = 2
     params["augment"]["size"] = TINY_TRAINING["augment.size"]

@@ -85,17 +85,48 @@ def test_each_real_frame_set_gets_its_column_and_a_skipped_one_its_reason():
     evaluate, segment = metrics["evaluate"], metrics["segment"]
     jacquard = {"maskgd": 0.8, "heuristic_gt_mask": 0.7, "images": 10, "objects": 3, "path": "x/jacquard_samples"}
     cornell = {"skipped": "../shared/realdata/cornell: not found"}
-    for real in ({"jacquard": jacquard, "cornell": cornell}, [jacquard, cornell]):
-        table = render_figures.render_table(evaluate | {"real_frames": real}, segment)
-        assert "real Jacquard frames, zero-shot (10 frames, 3 objects)" in table
-        assert "Real frames skipped: Cornell: ../shared/realdata/cornell: not found." in table
-        targets = render_figures.render_targets(evaluate | {"real_frames": real}, segment, {})
-        assert (
-            "| zero-shot Jacquard frames: Mask-GD >= 80%, above the heuristic on true masks (issue 27) | 80.0"
-            in targets
-        )
+    real = {"jacquard": jacquard, "cornell": cornell}
+    table = render_figures.render_table(evaluate | {"real_frames": real}, segment)
+    assert "real Jacquard frames, zero-shot (10 frames, 3 objects)" in table
+    assert "Real frames skipped: Cornell: ../shared/realdata/cornell: not found." in table
+    targets = render_figures.render_targets(evaluate | {"real_frames": real}, segment, {})
+    assert "| zero-shot Jacquard frames: Mask-GD >= 80%, above the heuristic on true masks (issue 27) | 80.0" in targets
     without = {k: v for k, v in evaluate.items() if k != "real_frames"}
     assert "zero-shot" not in render_figures.render_table(without, {})
+
+
+def test_a_real_frame_set_without_true_masks_has_no_true_mask_figures():
+    metrics = render_figures.load_metrics(REPO)
+    evaluate, segment = metrics["evaluate"], metrics["segment"]
+    cornell = {
+        "maskgd": 0.5,
+        "whole_image": 0.25,
+        "heuristic": 0.75,
+        "ci95": {"maskgd": [0.3, 0.7]},
+        "differences": {"maskgd-whole_image": [0.25, 0.0, 0.5]},
+        "images": 41,
+        "objects": 11,
+        "segmentation_iou": None,
+        "true_masks": "absent: no true-mask rows, no segmentation IoU",
+        "mask_area_fraction": 0.0812,
+        "object_grouping": "data/real_frames/cornell_01_objects.csv",
+        "role": "test",
+    }
+    real = evaluate["real_frames"] | {"cornell": cornell}
+    table = render_figures.render_table(evaluate | {"real_frames": real}, segment)
+    header, _, *rows = table.splitlines()
+    titles = [cell.strip() for cell in header.strip("|").split("|")]
+    column = titles.index("real Cornell frames, zero-shot (41 frames, 11 objects)")
+    assert titles[column - 1].startswith("real Jacquard frames")  # beside the Jacquard one
+    cells = {row.split("|")[1].strip(): row.split("|")[column + 1].strip() for row in rows if row.startswith("|")}
+    assert cells["**Mask-GD** (predicted masks)"] == "**50.0** (30.0-70.0)"
+    assert cells["Mask-GD with true masks (upper bound)"] == cells["principal-axis heuristic, true masks"] == "-"
+    assert cells["segmenter's mask IoU"] == "-"
+    flat = " ".join(table.split())
+    assert "the Cornell frames +25.0 (+0.0 to +50.0)" in flat
+    assert "The Cornell frames have no true masks" in flat and "8.1% of the view" in flat
+    targets = render_figures.render_targets(evaluate | {"real_frames": real}, segment, {})
+    assert "Cornell" not in targets  # no IoU to hold to a target
 
 
 def test_a_target_is_met_or_not_by_the_figure():

@@ -29,7 +29,7 @@ from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
-from conftest import JACQUARD_SAMPLES, REPO, TINY_TRAINING, dvc, run, set_param, write_frame
+from conftest import CORNELL_OFFICIAL, JACQUARD_SAMPLES, REPO, TINY_TRAINING, dvc, run, set_param, write_frame
 
 
 def test_repro_builds_every_data_stage(data_project):
@@ -131,12 +131,19 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
         right = sum(b["maskgd"] * b["images"] for b in blocks.values())
         # Up to rounding, well under one image.
         assert right == pytest.approx(metrics[whole]["maskgd"] * metrics[whole]["images"], abs=0.05)
-    real = metrics["real_frames"]
+    jacquard, cornell = (metrics["real_frames"][name] for name in ("jacquard", "cornell"))
     if JACQUARD_SAMPLES.exists():  # zero-shot: every real frame, each method's row, the mask's IoU
-        assert real["images"] == 28 and set(real) >= methods | {"segmentation_iou", "ci95"}
-        assert real["objects"] == 6 and real["interval_over"] == "objects"
+        assert jacquard["images"] == 28 and set(jacquard) >= methods | {"segmentation_iou", "ci95"}
+        assert jacquard["objects"] == 6 and jacquard["interval_over"] == "objects"
     else:
-        assert "skipped" in real
+        assert "skipped" in jacquard
+    if CORNELL_OFFICIAL.exists():  # no true masks: no true-mask rows, no IoU; the test objects' frames only
+        assert (cornell["images"], cornell["objects"], cornell["role"]) == (41, 11, "test")
+        assert set(cornell) >= {"maskgd", "whole_image", "heuristic", "differences", "mask_area_fraction"}
+        assert not {"maskgd_gt_mask", "heuristic_gt_mask"} & set(cornell) and cornell["segmentation_iou"] is None
+        assert 0 <= cornell["mask_area_fraction"] <= 1 and cornell["frames_skipped"] == []
+    else:
+        assert "skipped" in cornell
     assert "Table III" in (project / "reports/evaluation.md").read_text()
     assert list((project / "reports/overlays").glob("*.png"))
     assert "evaluate.json" in dvc(project, "metrics", "show")

@@ -10,6 +10,7 @@ import yaml
 
 from maskgd.augment import AppearanceConfig, AugmentConfig
 from maskgd.data.download import DatasetSource
+from maskgd.evaluation import real_frame_sets
 from maskgd.lineage import ParentError, names_parent, resolve_parent
 from maskgd.models.detector import DetectorConfig
 from maskgd.models.segmenter import SegmenterConfig
@@ -42,6 +43,7 @@ def test_a_profile_names_existing_parameters_and_its_configuration_instantiates(
     SegmenterConfig(**params["train_segmenter"]["model"])
     AppearanceConfig(**params["train_segmenter"]["appearance"])
     DetectorConfig(**params["train_grasp"]["model"])
+    real_frame_sets(params["evaluate"]["real_frames"])
     # Every init_from is none, a well-formed registry URI, or a path.
     grasp_parents = params["train_grasp"]["init_from"]
     for init_from in (params["train_segmenter"]["init_from"], grasp_parents["maskgd"], grasp_parents["whole_image"]):

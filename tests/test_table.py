@@ -6,9 +6,7 @@ from maskgd.data.images import read_depth
 from maskgd.grasp import as_array, corners_from_array
 from maskgd.table import fit_table, table_height
 
-from conftest import REALDATA, require
-
-CORNELL_OFFICIAL = REALDATA / "cornell_01_XiongCaiyu_Tensorrt-robotic-grasping" / "01"
+from conftest import CORNELL_OFFICIAL, require
 
 
 def oblique_range_image(tilt_deg: float, box_height_m: float, focal_px: float = 525.0):
@@ -60,7 +58,7 @@ def test_unknown_depth_is_an_error():
 def test_the_official_cornell_board_is_flat_and_the_object_stands_on_it():
     """pcd0100 (a remote control on the board): a plane fitted to the range image leaves half the board
     more than 5 mm "above" itself, which the labeller took for the object."""
-    frames = require(CORNELL_OFFICIAL)
+    frames = require(CORNELL_OFFICIAL) / "01"
     depth = read_depth(frames / "pcd0100d.tiff")
     grasps, _ = read_rectangles(frames / "pcd0100cpos.txt")
     height = table_height(depth)

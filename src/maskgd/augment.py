@@ -23,11 +23,12 @@ INPUTS = ("rgb", "rgd")
 
 @dataclass
 class View:
-    """One training-ready sample: image (RGB or RGD uint8), depth (float32 or None), mask (bool)."""
+    """One training-ready sample: image (RGB or RGD uint8), depth (float32 or None), mask (bool, or
+    None for a real frame that has no true mask)."""
 
     image: np.ndarray
     depth: np.ndarray | None
-    mask: np.ndarray
+    mask: np.ndarray | None
     grasps: list[Grasp]
 
 
@@ -147,14 +148,17 @@ def view_image(
 
 
 def make_view(
-    rgb: np.ndarray, depth: np.ndarray | None, mask: np.ndarray, grasps: list[Grasp], config: ViewConfig
+    rgb: np.ndarray, depth: np.ndarray | None, mask: np.ndarray | None, grasps: list[Grasp], config: ViewConfig
 ) -> View:
-    """Centre-crop and resize a sample; grasps follow, and those whose centre leaves the crop go."""
+    """Centre-crop and resize a sample (its mask too, where it has one); grasps follow, and those whose
+    centre leaves the crop go."""
     image, view_depth, (left, top, side) = view_image(rgb, depth, config)
     scale = config.size / side
     window = (slice(top, top + side), slice(left, left + side))
     size = (config.size, config.size)
-    view_mask = cv2.resize(mask[window].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    view_mask = None
+    if mask is not None:
+        view_mask = cv2.resize(mask[window].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
     array = as_array(grasps)
     array = np.column_stack(
         [(array[:, 0] - left) * scale, (array[:, 1] - top) * scale, array[:, 2], array[:, 3:] * scale]

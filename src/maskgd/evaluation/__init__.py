@@ -17,7 +17,17 @@ from maskgd.evaluation.methods import (
     target_successes,
     top1_predictions,
 )
-from maskgd.evaluation.parts import load_part, load_real_frames, predicted_part, read_part, view_ious, view_part
+from maskgd.evaluation.parts import (
+    RealFrameSet,
+    load_part,
+    load_real_frames,
+    mask_area_fraction,
+    predicted_part,
+    read_part,
+    real_frame_sets,
+    view_ious,
+    view_part,
+)
 from maskgd.evaluation.report import (
     METHODS,
     PAPER,
@@ -56,16 +66,19 @@ __all__ = [
     "Latency",
     "MemoisedDetector",
     "Methods",
+    "RealFrameSet",
     "ScoredTests",
     "angle_confusion",
     "flatten",
     "load_part",
     "load_real_frames",
+    "mask_area_fraction",
     "measure_latency",
     "overlay_examples",
     "predicted_part",
     "ranked_examples",
     "read_part",
+    "real_frame_sets",
     "render_report",
     "score_background_shift",
     "score_methods",

@@ -1,24 +1,26 @@
 """The parts the methods are scored on, each a dict of per-view lists: ``truths`` (each view's labelled
-grasps), ``images``, ``depths``, ``true_masks`` and ``true_whitened`` (the views whitened with them),
-and, where the segmenter's masks are known, ``predicted_masks`` and ``whitened``. A prepared test part
-adds its ``records``, the real frames their ``object_ids`` and ``sample_ids``.
+grasps), ``images``, ``depths``, where the views have true masks ``true_masks`` and ``true_whitened``
+(the views whitened with them), and, where the segmenter's masks are known, ``predicted_masks`` and
+``whitened``. A prepared test part adds its ``records``, a set of real frames its ``object_ids``,
+``sample_ids`` and the frames it ``skipped``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from maskgd.augment import View, ViewConfig, make_view
-from maskgd.data import read_dataset
+from maskgd.data import DatasetError, read_dataset
+from maskgd.data.grouping import group_objects
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import PreparedRecord, read_index, read_view
 from maskgd.masks import mask_iou, whiten
 from maskgd.models.segmenter import Segmenter
-from maskgd.segment import predict_masks
+from maskgd.segment import predict_masks, reads_height
 
 
 def read_part(part_dir: Path) -> tuple[list[PreparedRecord], list[View]]:
@@ -32,15 +34,16 @@ def view_part(
     predicted_masks: Sequence[np.ndarray] | None = None,
     whitened: Sequence[np.ndarray] | None = None,
 ) -> dict[str, list]:
-    """A part of ``views``; given the segmenter's ``predicted_masks``, the views whitened with them too
-    (``whitened``: as the segment stage wrote them; else whitened here)."""
+    """A part of ``views`` (with their true masks where every view has one); given the segmenter's
+    ``predicted_masks``, the views whitened with them too (``whitened``: as the segment stage wrote
+    them; else whitened here)."""
     part = {
         "truths": [v.grasps for v in views],
         "images": [v.image for v in views],
         "depths": [v.depth for v in views],
-        "true_masks": [v.mask for v in views],
-        "true_whitened": [whiten(v.image, v.mask) for v in views],
     }
+    if all(v.mask is not None for v in views):
+        part |= {"true_masks": [v.mask for v in views], "true_whitened": [whiten(v.image, v.mask) for v in views]}
     if predicted_masks is not None:
         if whitened is None:
             whitened = [whiten(v.image, mask) for v, mask in zip(views, predicted_masks, strict=True)]
@@ -61,22 +64,87 @@ def load_part(prepared: Path, segmented: Path, part: str) -> dict[str, list]:
     return view_part(views, masks, whitened) | {"records": records}
 
 
-def load_real_frames(
-    path: Path, dataset_format: str, crop: int | None, view: ViewConfig, segmenter: Segmenter
-) -> dict[str, list]:
-    """Real frames (a dataset at ``path`` with true masks) as a test part: each frame framed by its
-    centred ``crop`` square (the side that shows what the training crop showed), its true mask and
-    grasps carried into the view, the segmenter's mask predicted here."""
-    dataset = read_dataset(path, dataset_format)
-    framing = replace(view, crop=crop)
-    samples = [s for s in dataset if s.mask is not None]
-    views = [make_view(s.rgb, s.depth, s.mask, s.grasps, framing) for s in samples]
+@dataclass(frozen=True)
+class RealFrameSet:
+    """A set of real frames of the zero-shot check, an entry of ``evaluate.real_frames``: its ``name``,
+    its folder (``path``) and that folder's reader (``format``), the side of each frame's centred square
+    that shows what the training crop showed (``crop``), and for a folder that does not say which object
+    a frame shows, a grouping file (``objects``, :mod:`maskgd.data.grouping`) and the ``role`` whose
+    frames the set reports (None: every frame)."""
+
+    name: str
+    path: Path
+    format: str
+    crop: int | None
+    objects: Path | None = None
+    role: str | None = None
+
+
+def real_frame_sets(entries: Sequence[dict] | None, root: Path = Path()) -> list[RealFrameSet]:
+    """The sets ``evaluate.real_frames`` names (None: none), their relative paths taken from ``root``
+    (the project the stage runs in); names must differ, each names a block of the metrics, and a
+    ``role`` comes with the grouping file that gives it."""
+    sets = [
+        RealFrameSet(
+            name=entry["name"],
+            path=root / Path(entry["path"]).expanduser(),
+            format=entry["format"],
+            crop=entry["crop"],
+            objects=None if entry.get("objects") is None else root / Path(entry["objects"]).expanduser(),
+            role=entry.get("role"),
+        )
+        for entry in entries or []
+    ]
+    names = [frames.name for frames in sets]
+    if len(set(names)) != len(names):
+        raise ValueError(f"evaluate.real_frames: the sets' names must differ, got {names}")
+    for frames in sets:
+        if frames.role is not None and frames.objects is None:
+            raise ValueError(
+                f"evaluate.real_frames: {frames.name}: a role needs the grouping file (objects) that gives it"
+            )
+    return sets
+
+
+def load_real_frames(frames: RealFrameSet, view: ViewConfig, segmenter: Segmenter) -> dict[str, list]:
+    """A set of real frames as a test part: each frame framed by the set's centred crop, its grasps
+    (and true mask) carried into the view, the segmenter's mask predicted here, its object id from the
+    reader or the set's grouping file. A set whose reader finds masks is scored with them; one without
+    (Cornell's official frames) has no ``true_masks``. A frame that cannot be used (its reader's skips,
+    a file that does not decode, no mask in a set with masks, no depth where the models read it) is
+    in ``skipped``, with the reason."""
+    dataset = read_dataset(frames.path, frames.format)
+    if frames.objects is not None:
+        dataset = group_objects(dataset, frames.objects, frames.role)
+    with_masks = any(entry.mask_path is not None for entry in dataset.entries)
+    needs_depth = view.input == "rgd" or reads_height(segmenter)
+    framing = replace(view, crop=frames.crop)
+    samples, views = [], []
+    for entry in dataset.entries:
+        try:
+            sample = dataset.load(entry)
+            if with_masks and sample.mask is None:
+                raise DatasetError(f"{entry.rgb_path}: no mask, in a set scored with its true masks")
+            if needs_depth and sample.depth is None:
+                raise DatasetError(f"{entry.rgb_path}: no depth image, which the models read")
+        except DatasetError as error:
+            dataset.skip(entry.rgb_path, error, strict=False)
+            continue
+        samples.append(sample)
+        views.append(make_view(sample.rgb, sample.depth, sample.mask, sample.grasps, framing))
     return predicted_part(views, segmenter) | {
         "object_ids": [s.object_id for s in samples],
         "sample_ids": [s.sample_id for s in samples],
+        "skipped": list(dataset.skipped),
     }
 
 
 def view_ious(part: dict[str, list]) -> list[float]:
     """Each view's IoU of the segmenter's mask with the true one."""
     return [mask_iou(a, b) for a, b in zip(part["predicted_masks"], part["true_masks"], strict=True)]
+
+
+def mask_area_fraction(masks: Sequence[np.ndarray]) -> float | None:
+    """The mean share of its view a mask covers, to 4 decimals (None for no masks): a mask that
+    swallows the table shows here where there is no true mask to compare with."""
+    return round(float(np.mean([mask.mean() for mask in masks])), 4) if len(masks) else None

@@ -92,6 +92,33 @@ def _family_lines(metrics: dict) -> list[str]:
     return [*lines, ""]
 
 
+def _real_frame_lines(name: str, real: dict) -> list[str]:
+    """One set of real frames, zero-shot (a block of ``metrics["real_frames"]``), as report lines: the
+    rows it has, and what its masks show (their IoU, or without true masks their share of the view)."""
+    if "skipped" in real:
+        return [f"Real frames `{name}`: skipped ({real['skipped']}).", ""]
+    role = f", the {real['role']} objects' frames of `{real['object_grouping']}`" if "role" in real else ""
+    masks = (
+        f"Segmentation IoU {real['segmentation_iou']:.3f}."
+        if real.get("segmentation_iou") is not None
+        else "No true masks: no true-mask rows, no segmentation IoU."
+    )
+    skipped = len(real.get("frames_skipped", []))
+    return [
+        f"## Real frames, zero-shot: `{name}`",
+        "",
+        f"{real['images']} real frames of {real['objects']} objects (`{real['path']}`{role}), none trained on,",
+        f"each framed by its centred {real['crop']}-pixel square. {masks} The predicted masks cover",
+        f"{_pct(real['mask_area_fraction'])}% of the view on average."
+        + (f" Frames that could not be used: {skipped} (`frames_skipped`)." if skipped else ""),
+        "",
+        "| method | top-1 accuracy |",
+        "|---|---|",
+        *(f"| {label} | {_with_interval(real, key)} |" for key, label in METHODS if key in real),
+        "",
+    ]
+
+
 def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
     """Markdown laid out like the paper's Tables I to III, with the paper's figures beside ours and
     every accuracy of ours with its 95% interval over objects (scenes for multi-object)."""
@@ -189,21 +216,8 @@ def render_report(metrics: dict, dataset: str, input_kind: str) -> str:
         "",
     ]
     lines += _family_lines(metrics)
-    real = metrics.get("real_frames")
-    if real and "skipped" in real:
-        lines += [f"Real frames: skipped ({real['skipped']}).", ""]
-    elif real:
-        lines += [
-            "## Real frames, zero-shot",
-            "",
-            f"{real['images']} real frames of {real['objects']} objects (`{real['path']}`), none trained on, each",
-            f"framed by its centred {real['crop']}-pixel square. Segmentation IoU {real['segmentation_iou']:.3f}.",
-            "",
-            "| method | top-1 accuracy |",
-            "|---|---|",
-            *(f"| {label} | {_with_interval(real, key)} |" for key, label in METHODS),
-            "",
-        ]
+    for name, real in metrics.get("real_frames", {}).items():
+        lines += _real_frame_lines(name, real)
     if "multi_object" in metrics:
         multi = metrics["multi_object"]
         lines += [

@@ -13,8 +13,8 @@ from torch import nn
 
 from maskgd.data import DatasetError
 from maskgd.data.prepared import INDEX
-from maskgd.evaluation.methods import Methods, target_scenes, target_successes
-from maskgd.evaluation.parts import load_part, load_real_frames, view_ious
+from maskgd.evaluation.methods import ROWS, Methods, target_scenes, target_successes
+from maskgd.evaluation.parts import RealFrameSet, load_part, load_real_frames, mask_area_fraction, view_ious
 from maskgd.evaluation.report import overlay_examples
 from maskgd.evaluation.scoring import angle_confusion, score_methods, scores_by_family, summarise, threshold_sweeps
 from maskgd.masks import mean_mask_iou
@@ -131,22 +131,35 @@ def score_background_shift(
     return blocks
 
 
-def score_real_frames(methods: Methods, frames: dict, pipeline: Pipeline, seed: int) -> dict:
-    """Every method, zero-shot, on the real frames ``frames`` names (``evaluate.real_frames``: path,
-    format, crop), framed for ``pipeline``'s view and masked by its segmenter; frames that cannot be
-    read are skipped, with the reason."""
+def score_real_frames(methods: Methods, frames: RealFrameSet, pipeline: Pipeline, seed: int) -> dict:
+    """Every method the set allows, zero-shot, on the real frames of ``frames``, framed for
+    ``pipeline``'s view and masked by its segmenter; intervals count objects. A set without true masks
+    (Cornell's official frames) has no true-mask rows and no IoU, and says so; every set gives the
+    predicted masks' mean share of the view (``mask_area_fraction``: a mask that swallows the table
+    shows here). Frames that cannot be used are listed with the reason (``frames_skipped``); a set
+    that cannot be read, or leaves no frame, is skipped whole, with the reason."""
     try:
-        source = Path(frames["path"]).expanduser()
-        part = load_real_frames(source, frames["format"], frames["crop"], pipeline.view, pipeline.segmenter)
+        part = load_real_frames(frames, pipeline.view, pipeline.segmenter)
     except (DatasetError, FileNotFoundError, ValueError) as error:
-        return {"skipped": f"{frames['path']}: {error}"}
-    objects = part["object_ids"]
-    return score_methods(methods.predict_all(part), part["truths"], seed, objects) | {
-        "segmentation_iou": mean_mask_iou(part["predicted_masks"], part["true_masks"]),
-        "path": frames["path"],
-        "crop": frames["crop"],
+        return {"skipped": f"{frames.path}: {error}"}
+    skipped = [{"path": str(s.path), "reason": s.reason} for s in part["skipped"]]
+    if not part["truths"]:
+        return {"skipped": f"{frames.path}: no usable frame", "frames_skipped": skipped}
+    rows = [row for row, (_, inputs) in ROWS.items() if inputs in part]
+    objects, masks = part["object_ids"], part["predicted_masks"]
+    block = score_methods(methods.predict_all(part, rows), part["truths"], seed, objects) | {
+        "segmentation_iou": mean_mask_iou(masks, part["true_masks"]) if "true_masks" in part else None,
+        "mask_area_fraction": mask_area_fraction(masks),
+        "path": str(frames.path),
+        "crop": frames.crop,
         "objects": len(set(objects)),
+        "frames_skipped": skipped,
     }
+    if "true_masks" not in part:
+        block["true_masks"] = "absent: no true-mask rows, no segmentation IoU"
+    if frames.objects is not None:
+        block |= {"object_grouping": str(frames.objects), "role": frames.role}
+    return block
 
 
 def score_multi_object(pipeline: Pipeline, whole_image: nn.Module, scenes: Path, top_k: int, seed: int) -> dict:
