@@ -4,12 +4,15 @@ multi-object target check."""
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 import torch
 
 from maskgd.augment import View
 from maskgd.baselines import principal_axis_grasp
+from maskgd.data.cornell import read_cornell
 from maskgd.data.images import read_rgb, to_tensor
 from maskgd.data.synthetic import SyntheticConfig, fill, generate_multi_object, read_scene_objects
 from maskgd.data.synthetic.objects import annulus
@@ -246,8 +249,12 @@ def test_target_successes_score_the_named_object_only(tmp_path):
     config = SyntheticConfig(images=60)
     generate_multi_object(tmp_path / "multi", config, scenes=3, object_ids=range(40, 60), objects_per_scene=(2, 3))
     scenes = tmp_path / "multi"
-    assert all(target_successes(OraclePipeline(scenes), scenes))
-    assert not any(target_successes(OraclePipeline(scenes, wrong=True), scenes))
+    right = target_successes(OraclePipeline(scenes), scenes)
+    assert all(success for _, success in right)
+    assert not any(success for _, success in target_successes(OraclePipeline(scenes, wrong=True), scenes))
+    # Each target named with its scene, a scene once per object in it.
+    objects = {entry.sample_id: len(read_scene_objects(entry.rgb_path)[1]) for entry in read_cornell(scenes).entries}
+    assert Counter(scene for scene, _ in right) == objects
     # Told the target, the best grasp centred on the named object counts, whatever scored higher elsewhere.
     on_target = target_successes(OraclePipeline(scenes, wrong=True), scenes, on_target=True)
-    assert on_target and all(on_target)
+    assert on_target and all(success for _, success in on_target)

@@ -109,10 +109,12 @@ def target_pixel(mask: np.ndarray) -> tuple[float, float]:
     return float(x), float(y)
 
 
-def target_successes(pipeline: Pipeline, scenes_dir: Path, on_target: bool = False, top_k: int = 10) -> list[bool]:
+def target_successes(
+    pipeline: Pipeline, scenes_dir: Path, on_target: bool = False, top_k: int = 10
+) -> list[tuple[str, bool]]:
     """Multi-object scenes (:func:`maskgd.data.synthetic.generate_multi_object`), each object the
-    target in turn, named by a pixel on it: whether the pipeline's top-1 grasp for it matches one of
-    that object's own grasps (a good grasp on a neighbour is a failure).
+    target in turn, named by a pixel on it: each target's scene and whether the pipeline's top-1 grasp
+    for it matches one of that object's own grasps (a good grasp on a neighbour is a failure).
 
     ``on_target``: the top-1 among the pipeline's grasps whose centre lies on the named object (how
     a whole-image detector, which finds no objects, is told the target), from its ``top_k`` best."""
@@ -137,14 +139,8 @@ def target_successes(pipeline: Pipeline, scenes_dir: Path, on_target: bool = Fal
                 best = max(on_object, key=lambda g: g.score, default=None)
             else:
                 best = pipeline.predict(rgb, depth, target=target_pixel(own), top_k=1).best
-            successes.append(best is not None and rectangle_match(best.grasp, placed.grasps))
+            successes.append((entry.sample_id, best is not None and rectangle_match(best.grasp, placed.grasps)))
     return successes
-
-
-def target_scenes(scenes_dir: Path) -> list[str]:
-    """Each target's scene, in the order :func:`target_successes` scores them."""
-    dataset = read_cornell(scenes_dir)
-    return [entry.sample_id for entry in dataset.entries for _ in read_scene_objects(entry.rgb_path)[1]]
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from torch import nn
 
 from maskgd.data import DatasetError
 from maskgd.data.prepared import INDEX
-from maskgd.evaluation.methods import ROWS, Methods, target_scenes, target_successes
+from maskgd.evaluation.methods import ROWS, Methods, target_successes
 from maskgd.evaluation.parts import RealFrameSet, load_part, load_real_frames, mask_area_fraction, view_ious
 from maskgd.evaluation.report import overlay_examples
 from maskgd.evaluation.scoring import angle_confusion, score_methods, scores_by_family, summarise, threshold_sweeps
@@ -167,13 +167,14 @@ def score_multi_object(pipeline: Pipeline, whole_image: nn.Module, scenes: Path,
     whole-image detector (in a pipeline that whitens nothing, looking as ``pipeline`` does) not told
     the target and told it: its best detection, of its ``top_k``, centred on the named object."""
     baseline = Pipeline(WholeView(), whole_image, pipeline.view, pipeline.angle_bins, turns=pipeline.turns)
-    results = {
+    scored = {
         "maskgd": target_successes(pipeline, scenes),
         "whole_image": target_successes(baseline, scenes),
         "whole_image_on_target": target_successes(baseline, scenes, on_target=True, top_k=top_k),
     }
+    results = {key: [success for _, success in targets] for key, targets in scored.items()}
     # The targets of one scene share its clutter: scenes are the unit.
-    in_scene = target_scenes(scenes)
+    in_scene = [scene for scene, _ in scored["maskgd"]]
     return summarise(results, seed, in_scene, unit="scenes") | {
         "targets": len(results["maskgd"]),
         "scenes": len(set(in_scene)),
