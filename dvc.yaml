@@ -21,6 +21,7 @@ stages:
       - pipelines/common.py
       - src/maskgd/data
       - src/maskgd/gripper.py  # the synthetic labeller's finger geometry
+      - data/real_frames  # object groupings a dataset entry may name (objects)
     params:
       - dataset
       - datasets.${dataset}

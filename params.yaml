@@ -5,6 +5,7 @@ dataset: synthetic
 
 # Where each dataset comes from and what the stages need to know about it.
 #   format:        its reader: cornell, jacquard, or frames (a folder of your own labelled frames)
+#   objects:       for a Cornell folder without z.txt, a file that says which object each frame shows
 #   source:        synthetic (generated here, in the Cornell layout; options under `synthetic:`, the
 #                  fields of maskgd.data.synthetic.SyntheticConfig), path (a local folder or zip/tar
 #                  archive you already have) or url (files: [{url, sha256}], archives extracted)
@@ -35,6 +36,16 @@ datasets:
     masks: shipped
     depth_range_m: [1.2, 1.6]
     crop: null
+  # The 61 official Cornell frames beside the repository, for fine-tuning (docs/training.md): no z.txt
+  # comes with them, so objects (a grouping file, maskgd.data.grouping) gives each frame its object.
+  cornell_frames:
+    format: cornell
+    source: path
+    path: ../shared/realdata/cornell_01_XiongCaiyu_Tensorrt-robotic-grasping
+    objects: data/real_frames/cornell_01_objects.csv
+    masks: auto
+    depth_range_m: [0.5, 1.2]
+    crop: 320
   cornell:
     format: cornell
     source: path

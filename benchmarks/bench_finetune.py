@@ -9,6 +9,11 @@ held-out accuracies with the frame counts and intervals, the segmenter's IoU on 
 lineage the fine-tuned versions carry, and which frames trained, validated and tested.
 
     python benchmarks/bench_finetune.py DIR
+    python benchmarks/bench_finetune.py DIR --set dataset=cornell_frames --set split.protocol=object_wise \
+        --set split.folds=3 --set augment.copies=8 --runs fine_tuned from_scratch
+
+``--set KEY=VALUE`` changes the profile (another dataset, split or number of views; values read as YAML);
+``--runs`` says which of the two runs to make.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
 from common import REPO, context, timed_dvc
 
 PROFILE = REPO / "profiles" / "finetune.yaml"
+RUNS = ("from_scratch", "fine_tuned")
 INIT_FROM = {
     "train_segmenter.init_from": SEGMENTER,
     "train_grasp.init_from.maskgd": GRASP,
@@ -38,8 +44,11 @@ def champions(project: Path) -> dict[str, str]:
     return {name: str(client.get_model_version_by_alias(name, CHAMPION).version) for name in INIT_FROM.values()}
 
 
-def profile_arguments(overrides: dict) -> list[str]:
-    settings = yaml.safe_load(PROFILE.read_text()) | overrides
+def profile_settings(changes: dict) -> dict:
+    return yaml.safe_load(PROFILE.read_text()) | changes
+
+
+def profile_arguments(settings: dict) -> list[str]:
     return [f"-S{key}={value if isinstance(value, str) else json.dumps(value)}" for key, value in settings.items()]
 
 
@@ -47,6 +56,8 @@ def results_of(project: Path, stages: dict, total: float) -> dict:
     evaluation = json.loads((project / "metrics/evaluate.json").read_text())
     tests = {}
     for kind in ("image_wise", "object_wise", "pooled_test"):
+        if kind not in evaluation:  # a split with one test part (protocol object_wise) has no other
+            continue
         block = evaluation[kind]
         tests[kind] = {
             "images": block["images"],
@@ -72,7 +83,11 @@ def results_of(project: Path, stages: dict, total: float) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("project", type=Path, help="a project where the default dvc repro has run")
-    project = parser.parse_args().project.resolve()
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a change of the profile")
+    parser.add_argument("--runs", nargs="+", choices=("from_scratch", "fine_tuned"), default=RUNS)
+    arguments = parser.parse_args()
+    project = arguments.project.resolve()
+    changes = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in arguments.set)}
     pinned = champions(project)
     runs = {
         "from_scratch": {key: "none" for key in INIT_FROM}
@@ -80,15 +95,18 @@ def main() -> None:
         "fine_tuned": {key: f"models:/{name}/{pinned[name]}" for key, name in INIT_FROM.items()},
     }
     results = {}
-    for name, overrides in runs.items():
+    for name in arguments.runs:
         # Each experiment starts from the committed workspace, not from the previous one's changes.
         subprocess.run(["git", "checkout", "-q", "--", "."], cwd=project, check=True)
-        stages, total, _ = timed_dvc(project, "exp", "run", "-n", f"bench-{name}", *profile_arguments(overrides))
+        settings = profile_settings(changes | runs[name])
+        stages, total, _ = timed_dvc(project, "exp", "run", "-n", f"bench-{name}", *profile_arguments(settings))
         results[name] = results_of(project, stages, total)
-    split = json.loads((project / "data/splits/jacquard_samples/split.json").read_text())
+    dataset = profile_settings(changes)["dataset"]
+    split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
     results["frames"] = {"train": split["train"], "val": split["val"], "test": split["test"]}
     subprocess.run(["git", "checkout", "-q", "--", "."], cwd=project, check=True)
-    report = {"benchmark": "fine-tuning on the Jacquard samples", **context(), "parents": pinned, "results": results}
+    report = {"benchmark": f"fine-tuning on {dataset}", **context(), "changes": changes, "parents": pinned}
+    report["results"] = results
     print(json.dumps(report, indent=2))
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from maskgd.data import DatasetError
+from maskgd.data import DatasetError, read_cornell
 from maskgd.data.download import DatasetSource, DownloadError, RemoteFile, download, fetch_dataset, sha256_of
 
 from conftest import SMALL_SYNTHETIC
@@ -160,3 +160,36 @@ def test_corrupt_sample_stops_or_is_skipped_and_listed(synthetic_root, tmp_path)
 def test_bad_source_params(params, message):
     with pytest.raises(ValueError, match=message):
         DatasetSource.from_params(params)
+
+
+def official_frames(cornell_official: Path, folder: Path, ids: list[str]) -> Path:
+    """Links to a few of the official Cornell frames, in the archive's layout."""
+    (folder / "01").mkdir(parents=True)
+    for image_id in ids:
+        for suffix in ("r.png", "d.tiff", "cpos.txt", "cneg.txt"):
+            (folder / "01" / f"pcd{image_id}{suffix}").symlink_to(cornell_official / "01" / f"pcd{image_id}{suffix}")
+    return folder
+
+
+def test_a_grouping_file_gives_a_cornell_folder_its_object_ids(cornell_official, tmp_path):
+    """The official frames come without z.txt: the download writes one from the grouping, so the split
+    can hold out whole objects; a frame the grouping misses, or a folder with its own z.txt, stops it."""
+    folder = official_frames(cornell_official, tmp_path / "frames", ["0100", "0101", "0104", "0105", "0106"])
+    grouping = tmp_path / "objects.csv"
+    grouping.write_text(
+        "image_id,object,role\n0100,remote,test\n0101,remote,test\n0104,stapler,test\n0105,stapler,test\n"
+    )
+    params = {"source": "path", "format": "cornell", "path": str(folder), "objects": str(grouping)}
+    with pytest.raises(DatasetError, match="does not list frame 0106"):
+        fetch_dataset(DatasetSource.from_params(params), tmp_path / "raw" / "frames", tmp_path / "dl")
+    assert not (tmp_path / "raw" / "frames").exists()
+
+    grouping.write_text(grouping.read_text() + "0106,glasses,validation\n")
+    manifest = fetch_dataset(DatasetSource.from_params(params), tmp_path / "raw" / "frames", tmp_path / "dl")
+    assert manifest["samples"] == 5 and manifest["objects"] == 3
+    objects = {e.sample_id: e.object_id for e in read_cornell(tmp_path / "raw" / "frames").entries}
+    assert objects == {"0100": "0", "0101": "0", "0104": "1", "0105": "1", "0106": "2"}
+
+    (folder / "z.txt").write_text("100 7 remote\n")
+    with pytest.raises(DownloadError, match="has its own z.txt"):
+        fetch_dataset(DatasetSource.from_params(params), tmp_path / "raw" / "again", tmp_path / "dl")

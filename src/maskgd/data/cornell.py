@@ -183,6 +183,14 @@ def read_object_ids(path: Path) -> tuple[dict[str, str], list[str]]:
     return mapping, notes
 
 
+def write_object_ids(path: Path, object_of: dict[str, str]) -> None:
+    """Write ``z.txt`` (``image_id object_id object_name`` lines) for image id -> object name: each
+    name numbered in the order it first appears, as :func:`read_object_ids` reads it back."""
+    numbers: dict[str, int] = {}
+    lines = [f"{int(image_id)} {numbers.setdefault(name, len(numbers))} {name}" for image_id, name in object_of.items()]
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
 def read_cornell(root: Path, strict: bool = False) -> GraspDataset:
     """Index a Cornell-layout folder.
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from maskgd.data import read_dataset
+from maskgd.data.cornell import read_cornell, write_object_ids
+from maskgd.data.grouping import group_objects
 from maskgd.data.sample import DatasetError, Skipped
 from maskgd.data.synthetic import SyntheticConfig, generate
 
@@ -50,12 +52,14 @@ class DatasetSource:
     path: str | None = None
     files: list[RemoteFile] = field(default_factory=list)
     synthetic: SyntheticConfig | None = None
+    objects: str | None = None  # a grouping file (maskgd.data.grouping) for a Cornell folder without z.txt
 
     @classmethod
     def from_params(cls, params: dict) -> DatasetSource:
         """From a ``datasets`` entry; keys that other stages read (``masks``, ``depth_range_m``,
         ``crop``) are passed over, unknown ones refused."""
-        unknown = set(params) - {"source", "format", "path", "files", "synthetic", "masks", "depth_range_m", "crop"}
+        known = {"source", "format", "path", "files", "synthetic", "objects", "masks", "depth_range_m", "crop"}
+        unknown = set(params) - known
         if unknown:
             raise ValueError(f"unknown dataset keys {sorted(unknown)}")
         source = params.get("source")
@@ -66,14 +70,17 @@ class DatasetSource:
             if data_format != "cornell":
                 raise ValueError("the synthetic dataset is written in the cornell format")
             return cls(source, data_format, synthetic=SyntheticConfig(**params.get("synthetic", {})))
+        objects = params.get("objects")
+        if objects and data_format != "cornell":
+            raise ValueError("'objects' (a grouping file written as z.txt) is for the cornell format")
         if source == "path":
             if not params.get("path"):
                 raise ValueError("a 'path' source needs 'path': a local folder or archive")
-            return cls(source, data_format, path=str(params["path"]))
+            return cls(source, data_format, path=str(params["path"]), objects=objects)
         files = [RemoteFile(**entry) for entry in params.get("files", [])]
         if not files:
             raise ValueError("a 'url' source needs 'files': a list of {url, sha256}")
-        return cls(source, data_format, files=files)
+        return cls(source, data_format, files=files, objects=objects)
 
 
 def sha256_of(path: Path) -> str:
@@ -171,6 +178,15 @@ def _materialise(source: DatasetSource, work: Path, downloads_dir: Path, out_dir
     return origins[0] if len(origins) == 1 else str(downloads_dir)
 
 
+def _write_grouping(work: Path, grouping_path: Path, origin: str) -> None:
+    """Give a Cornell folder that lacks ``z.txt`` its object ids from a grouping file, as ``z.txt``, so
+    every later reader (and the object-wise split) sees them."""
+    if any(work.rglob("z.txt")):
+        raise DownloadError(f"{origin}: has its own z.txt; drop 'objects: {grouping_path}' from the dataset entry")
+    frames = group_objects(read_cornell(work), grouping_path)
+    write_object_ids(work / "z.txt", {entry.sample_id: entry.object_id for entry in frames.entries})
+
+
 def fetch_dataset(source: DatasetSource, out_dir: Path, downloads_dir: Path, on_corrupt: str = "stop") -> dict:
     """Build ``out_dir`` from ``source``, validate it with the reader and write
     ``<out_dir>.manifest.json``; returns the manifest.
@@ -186,6 +202,8 @@ def fetch_dataset(source: DatasetSource, out_dir: Path, downloads_dir: Path, on_
     work.mkdir(parents=True)
     try:
         origin = _materialise(source, work, downloads_dir, out_dir)
+        if source.objects:
+            _write_grouping(work, Path(source.objects), origin)
         dataset = read_dataset(work, source.format)
         rejected = dataset.verify()
         dataset.skipped = [Skipped(s.path, s.reason.replace(str(work), origin)) for s in dataset.skipped]
