@@ -1,12 +1,15 @@
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from maskgd.data import read_cornell, read_jacquard
+from maskgd.data.labelme import read_labelme_mask
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
-from maskgd.masks import label_dataset, label_mask, label_quality, mask_iou
+from maskgd.grasp import Grasp
+from maskgd.masks import LabellerConfig, label_dataset, label_mask, label_quality, mask_iou
 
 
 def test_labeller_on_synthetic_scenes(synthetic_root):
@@ -76,3 +79,37 @@ def test_an_object_grasped_by_one_part_is_labelled_whole():
     mug = render_scene(config, SHAPES.index("mug"), tables)
     label = label_mask(mug.rgb, mug.grasps, mug.depth, tables[mug.background_id][0])
     assert mask_iou(label.mask, mug.mask) > 0.95
+
+
+OUTLINES = Path(__file__).parent / "data" / "cornell_outlines"
+
+
+def test_automatic_masks_match_outlines_drawn_by_hand_on_official_cornell_frames(cornell_official):
+    """Four official frames outlined by hand in LabelMe's format (tests/data/cornell_outlines: a remote,
+    a mouse, a raisin box, a black flashlight the depth sensor did not see). With a plane for the table
+    the labeller marked half the board (IoU near 0.02); with no fallback to colour, the flashlight's
+    mask was empty."""
+    dataset = read_cornell(cornell_official)
+    outlined = {path.name.removesuffix("r.json").removeprefix("pcd"): path for path in OUTLINES.glob("*.json")}
+    assert len(outlined) == 4
+    ious = {}
+    for entry in dataset.entries:
+        if entry.sample_id in outlined:
+            sample = dataset.load(entry)
+            label = label_mask(sample.rgb, sample.grasps, sample.depth, sample.background)
+            ious[entry.sample_id] = mask_iou(label.mask, read_labelme_mask(outlined[entry.sample_id]))
+    assert set(ious) == set(outlined)
+    assert min(ious.values()) > 0.8 and np.mean(list(ious.values())) > 0.88, ious
+
+
+def test_a_mask_that_covers_more_of_the_frame_than_max_area_has_no_confidence():
+    """The rule that flags what a plane fitted to an oblique board gave (half the board as the
+    object, confidence 0.986): however well mask and cue agree, a mask beyond ``max_area`` is no object."""
+    rgb = np.full((120, 160, 3), 200, dtype=np.uint8)
+    rgb[40:80, 50:110] = 40  # an eighth of the frame
+    depth = np.full((120, 160), 0.7, dtype=np.float32)
+    depth[40:80, 50:110] = 0.68
+    grasp = Grasp(80.0, 60.0, 0.0, 80.0, 20.0)  # across the object, fingers outside it
+    label = label_mask(rgb, [grasp], depth)
+    assert 0.11 < label.mask.mean() < 0.14 and label.confidence > 0.9
+    assert label_mask(rgb, [grasp], depth, config=LabellerConfig(max_area=0.1)).confidence == 0.0

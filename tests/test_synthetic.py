@@ -24,6 +24,7 @@ from maskgd.data.synthetic import (
     render_scene,
     work_area_box,
 )
+from maskgd.data.synthetic.camera import sense_depth
 from maskgd.masks import mask_iou
 from maskgd.metrics import image_successes, rectangle_match
 from maskgd.table import table_height
@@ -292,3 +293,20 @@ def test_the_depth_is_a_tilted_sensors_and_the_table_model_recovers_the_heights(
         assert np.mean(np.abs(raised[table]) < 0.005) > 0.8, f"scene {index}: the table is not flat"
         ratio = np.median(raised[scene.mask]) / np.median(scene.heights[scene.mask])
         assert 0.9 < ratio < 1.5, f"scene {index}: the object raised {ratio:.2f} times its height"
+
+
+def test_the_sensor_often_misses_a_dark_object_and_never_a_bright_one():
+    """A black object returns too little of a structured-light pattern: its pixels become holes that
+    the inpainting fills with the table around it, as in Cornell's depth of its black flashlight."""
+    heights = np.zeros((480, 640), dtype=np.float32)
+    box = np.zeros(heights.shape, dtype=bool)
+    box[200:260, 280:360] = True
+    heights[box] = 0.03
+    seen_dark, seen_bright = [], []
+    for seed in range(8):
+        dark = table_height(sense_depth(heights, np.random.default_rng(seed), dark=box))
+        bright = table_height(sense_depth(heights, np.random.default_rng(seed)))
+        seen_dark.append(np.median(dark[box]) > 0.02)
+        seen_bright.append(np.median(bright[box]) > 0.02)
+    assert all(seen_bright)
+    assert 1 <= sum(seen_dark) <= 7

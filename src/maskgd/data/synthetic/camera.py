@@ -43,7 +43,7 @@ _RAYS = np.stack([(COLS - WIDTH / 2) / KINECT_FOCAL_PX, (ROWS - HEIGHT / 2) / KI
 _RAYS /= np.linalg.norm(_RAYS, axis=-1, keepdims=True)
 
 
-def sense_depth(heights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def sense_depth(heights: np.ndarray, rng: np.random.Generator, dark: np.ndarray | None = None) -> np.ndarray:
     """The depth image (float32, metres) a Kinect-like sensor gives of a table whose every pixel
     stands ``heights`` above it (the floor below: negative), as Cornell's frames have it.
 
@@ -53,8 +53,10 @@ def sense_depth(heights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     from the camera, what GG-CNN's converter writes into Cornell's ``d.tiff``) or, half the time, its
     depth along the optical axis. The sensor's noise and its steps grow with the square of the
     distance, as a structured-light sensor's do, over a slow error of a few millimetres; where the
-    projector's light cannot reach (a band beside each raised edge) and in a few dropouts it sees
-    nothing, and those holes are inpainted as the converter inpaints them.
+    projector's light cannot reach (a band beside each raised edge), in a few dropouts and, half the
+    time, on ``dark`` surfaces (a black object returns too little of the pattern) it sees nothing,
+    and those holes are inpainted as the converter inpaints them: a black object in Cornell's depth
+    is often the table.
     """
     tilt, azimuth = np.radians(rng.uniform(0, 35)), rng.uniform(0, 2 * np.pi)
     normal = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)], np.float32)
@@ -67,8 +69,11 @@ def sense_depth(heights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     depth = depth + rng.uniform(0, 0.003) * (smooth_noise(rng, 4) - 0.5)
     step = rng.uniform(1.0, 1.5) * 0.00285 * depth**2  # a disparity step at each distance
     depth = np.round(depth / step) * step
-    if rng.random() < 0.7:
-        depth[_unseen(heights, rng)] = np.nan
+    unseen = _unseen(heights, rng) if rng.random() < 0.7 else np.zeros(heights.shape, dtype=bool)
+    if dark is not None and rng.random() < 0.5:
+        unseen |= dark
+    if unseen.any():
+        depth[unseen] = np.nan
         depth = inpaint_holes(depth)
     return depth.astype(np.float32)
 

@@ -111,7 +111,7 @@ def render_scene(config: SyntheticConfig, index: int, tables: list[Table]) -> Sc
         image_id=config.first_image_id + index,
         object_id=obj.object_id,
         rgb=rgb,
-        depth=sense_depth(heights, camera),
+        depth=sense_depth(heights, camera, _dark([obj], instances)),
         heights=heights,
         mask=instances > 0,
         background_id=background_id,
@@ -119,6 +119,16 @@ def render_scene(config: SyntheticConfig, index: int, tables: list[Table]) -> Sc
         grasps=grasps,
         negatives=negatives,
     )
+
+
+# Objects whose colour is this dark (its brightest channel, of 255) return too little of a depth
+# sensor's pattern.
+_DARK = 90
+
+
+def _dark(objects: list[ObjectSpec], instances: np.ndarray) -> np.ndarray:
+    """The pixels of ``objects`` (instances 1, 2, ... in their order) whose colour is dark."""
+    return np.isin(instances, [number for number, obj in enumerate(objects, 1) if max(obj.colour) < _DARK])
 
 
 def _paint(
@@ -228,7 +238,7 @@ def render_multi_object_scene(
     background_id = pick_table(config, index)
     camera = stream(config, MULTI_OBJECT, index, 2)
     rgb, heights, instances = _paint(config, camera, kept, tables[background_id], rng)
-    depth = sense_depth(heights, camera)
+    depth = sense_depth(heights, camera, _dark([obj for obj, _, _ in kept], instances))
     objects = [PlacedObject(o.object_id, number, g) for number, (o, _, g) in enumerate(kept, 1)]
     family = config.tables[background_id][0]
     return MultiObjectScene(config.first_image_id + index, rgb, depth, instances, background_id, family, objects)
