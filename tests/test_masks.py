@@ -87,8 +87,8 @@ OUTLINES = Path(__file__).parent / "data" / "cornell_outlines"
 def test_automatic_masks_match_outlines_drawn_by_hand_on_official_cornell_frames(cornell_official):
     """Four official frames outlined by hand in LabelMe's format (tests/data/cornell_outlines: a remote,
     a mouse, a raisin box, a black flashlight the depth sensor did not see). With a plane for the table
-    the labeller marked half the board (IoU near 0.02); with no fallback to colour, the flashlight's
-    mask was empty."""
+    the labeller marked half the board (IoU near 0.02); with no fallback to colour where the grasps
+    cross little of the depth-led mask, the flashlight's mask was empty."""
     dataset = read_cornell(cornell_official)
     outlined = {path.name.removesuffix("r.json").removeprefix("pcd"): path for path in OUTLINES.glob("*.json")}
     assert len(outlined) == 4

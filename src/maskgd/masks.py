@@ -174,11 +174,13 @@ def label_mask(
             labels[rows, cols] = cv2.GC_PR_FGD
     mask = _grabcut(rgb, labels, region, config)
     mask = _keep_grasped_components(mask, array, config.smoothing)
-    if not mask.any() and depth is not None:
-        # Nothing the grasps close on stands out in depth: a black or shiny object the sensor saw no
-        # point on (inpainted to the table). Found by colour, as without depth.
-        return label_mask(rgb, grasps, None, background, config)
     crossing = np.mean([mask[rows, cols].any() for rows, cols in _opening_lines(array, shape)])
+    if crossing < 0.5 and depth is not None:
+        # Most grasps close on nothing that stands out in depth: a black or shiny object the sensor
+        # saw no point on (inpainted to the table). By colour, as without depth, where that does better.
+        by_colour = label_mask(rgb, grasps, None, background, config)
+        if by_colour.confidence > crossing:
+            return by_colour
     agreement = mask_iou(mask, cue) if cue.any() else 1.0
     plausible = mask.mean() <= config.max_area
     return MaskLabel(mask=mask, confidence=float(crossing * agreement * plausible), cues=tuple(cues))
