@@ -224,6 +224,15 @@ def render_targets(metrics: dict, segment: dict, mask_label: dict) -> str:
                     ours >= 0.80 and ours > heuristic,
                 )
             )
+        if name == "Cornell":
+            ours, heuristic = block["maskgd"], block["heuristic"]
+            rows.append(
+                (
+                    "zero-shot Cornell frames: Mask-GD >= 70%, 10 points above the heuristic on its masks (issue 27)",
+                    f"{with_interval(block, 'maskgd')} against {pct(heuristic)}",
+                    ours >= 0.70 and ours >= heuristic + 0.10,
+                )
+            )
     if "fps" in metrics:
         rows.append(
             ("the whole pipeline at >= 10 images/s on a CPU", f"{metrics['fps']} images/s", metrics["fps"] >= 10)

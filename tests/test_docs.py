@@ -126,7 +126,12 @@ def test_a_real_frame_set_without_true_masks_has_no_true_mask_figures():
     assert "the Cornell frames +25.0 (+0.0 to +50.0)" in flat
     assert "The Cornell frames have no true masks" in flat and "8.1% of the view" in flat
     targets = render_figures.render_targets(evaluate | {"real_frames": real}, segment, {})
-    assert "Cornell" not in targets  # no IoU to hold to a target
+    assert "Cornell frames: mask IoU" not in targets  # no IoU to hold to a target
+    # Issue 27's target: 70%, and 10 points above the heuristic on the same predicted masks.
+    assert "| 50.0 (30.0-70.0) against 75.0 | **not met** |" in targets
+    for maskgd, verdict in ((0.85, "**met**"), (0.8, "**not met**")):
+        moved = real | {"cornell": cornell | {"maskgd": maskgd}}
+        assert f"against 75.0 | {verdict} |" in render_figures.render_targets(evaluate | {"real_frames": moved}, segment, {})
 
 
 def test_a_target_is_met_or_not_by_the_figure():
