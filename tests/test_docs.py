@@ -130,8 +130,8 @@ def test_a_real_frame_set_without_true_masks_has_no_true_mask_figures():
     # Issue 27's target: 70%, and 10 points above the heuristic on the same predicted masks.
     assert "| 50.0 (30.0-70.0) against 75.0 | **not met** |" in targets
     for maskgd, verdict in ((0.85, "**met**"), (0.8, "**not met**")):
-        moved = real | {"cornell": cornell | {"maskgd": maskgd}}
-        assert f"against 75.0 | {verdict} |" in render_figures.render_targets(evaluate | {"real_frames": moved}, segment, {})
+        moved = evaluate | {"real_frames": real | {"cornell": cornell | {"maskgd": maskgd}}}
+        assert f"against 75.0 | {verdict} |" in render_figures.render_targets(moved, segment, {})
 
 
 def test_a_target_is_met_or_not_by_the_figure():
