@@ -61,12 +61,10 @@ class Surface:
 
 @dataclass(frozen=True)
 class TableSurface:
-    """The table as a cubic in the pixel coordinates of a frame of ``shape``; ``support``: the share
-    of the fitted grid within the inlier band of it."""
+    """The table as a cubic in the pixel coordinates of a frame of ``shape``."""
 
     coefficients: np.ndarray
     shape: tuple[int, int]
-    support: float
 
     def depth(self) -> np.ndarray:
         """The surface's depth at every pixel of the frame."""
@@ -74,9 +72,11 @@ class TableSurface:
         return _terms(cols, rows, self.shape) @ self.coefficients
 
 
-def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray]:
+def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray] | None:
     """Least squares on ``inliers`` over each step's terms, then the points within its band of the
-    fit are the next inliers; returns the last fit's cubic coefficients and inliers."""
+    fit are the next inliers; returns the last fit's cubic coefficients and inliers (None where the
+    first step's points cannot fix its terms)."""
+    grown = None
     for band, columns in steps:
         fit = Surface.from_estimate(terms[inliers][:, columns], depths[inliers])
         if fit is None:
@@ -84,7 +84,8 @@ def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> 
         inliers = fit.residuals(terms[:, columns], depths) < band
         coefficients = np.zeros(len(_POWERS))
         coefficients[columns] = fit.coefficients
-    return coefficients, inliers
+        grown = coefficients, inliers
+    return grown
 
 
 def fit_table(depth: np.ndarray, inlier_m: float = 0.005, trials: int = 300) -> TableSurface:
@@ -114,17 +115,18 @@ def fit_table(depth: np.ndarray, inlier_m: float = 0.005, trials: int = 300) -> 
     if plane is not None:
         ladder = [(3 * inlier_m, _QUADRIC), (1.6 * inlier_m, _CUBIC), (inlier_m, _CUBIC), (inlier_m, _CUBIC)]
         starts.append(_grow(terms, depths, plane_inliers, ladder))
+    starts = [start for start in starts if start is not None]
     if not starts:
         raise ValueError("no table surface fits the depth image")
     coefficients, inliers = max(starts, key=lambda start: start[1].sum())
     # The simplest surface that holds as many of the table's points: beyond them (the floor past the
     # board's edge) a cubic that nothing holds bends away, and a plane does not.
     for columns in (_PLANE, _QUADRIC):
-        simpler, simpler_inliers = _grow(terms, depths, inliers, [(inlier_m, columns)] * 2)
-        if simpler_inliers.sum() >= _SIMPLER_SUPPORT * inliers.sum():
-            coefficients, inliers = simpler, simpler_inliers
+        simpler = _grow(terms, depths, inliers, [(inlier_m, columns)] * 2)
+        if simpler is not None and simpler[1].sum() >= _SIMPLER_SUPPORT * inliers.sum():
+            coefficients = simpler[0]
             break
-    return TableSurface(coefficients, shape, float(inliers.mean()))
+    return TableSurface(coefficients, shape)
 
 
 def table_height(depth: np.ndarray, inlier_m: float = 0.005) -> np.ndarray:

@@ -26,9 +26,9 @@ from maskgd.grasp import Grasp, as_array, corners_from_array
 
 IMAGE_SHAPE = (480, 640)
 POINT_CLOUD_UNIT_M = 0.001
-# The focal length, in pixels of the 640x480 frame, of the Kinect that Cornell's frames were taken with.
-KINECT_FOCAL_PX = 575.0
 """Cornell point clouds are in millimetres; depth images are in metres."""
+KINECT_FOCAL_PX = 575.0
+"""The focal length, in pixels of the 640x480 frame, of the Kinect that Cornell's frames were taken with."""
 
 _IMAGE_NAME = re.compile(r"^pcd(\d{4})r\.png$")
 
@@ -128,6 +128,14 @@ def inpaint_holes(depth: np.ndarray) -> np.ndarray:
     return filled * scale
 
 
+def viewing_rays(shape: tuple[int, int], focal_px: float = KINECT_FOCAL_PX, dtype=np.float32) -> np.ndarray:
+    """The unit ray through each pixel of a pinhole camera of ``focal_px`` centred on the frame,
+    ``(H, W, 3)`` in ``dtype``."""
+    rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]].astype(dtype)
+    rays = np.stack([(cols - shape[1] / 2) / focal_px, (rows - shape[0] / 2) / focal_px, np.ones_like(cols)], -1)
+    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+
 def write_point_cloud(
     path: Path, depth: np.ndarray, focal_px: float = KINECT_FOCAL_PX, unit_m: float = POINT_CLOUD_UNIT_M
 ) -> None:
@@ -135,8 +143,7 @@ def write_point_cloud(
     that :func:`read_point_cloud_depth` gives the same depth back."""
     height, width = depth.shape
     rows, cols = np.mgrid[0:height, 0:width]
-    rays = np.stack([(cols - width / 2) / focal_px, (rows - height / 2) / focal_px, np.ones_like(depth)], axis=-1)
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    rays = viewing_rays(depth.shape, focal_px, np.float64)
     valid = np.isfinite(depth) & (depth > 0)
     points = rays[valid] * (depth[valid, None] / unit_m)
     index = (rows * width + cols)[valid]

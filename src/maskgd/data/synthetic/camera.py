@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from maskgd.data.cornell import KINECT_FOCAL_PX, inpaint_holes
+from maskgd.data.cornell import inpaint_holes, viewing_rays
 from maskgd.data.synthetic.config import HEIGHT, WIDTH
 from maskgd.data.synthetic.drawing import COLS, ROWS, smooth_noise
 
@@ -39,8 +39,7 @@ def expose(scene: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 # Unit rays of the frame's pixels through a pinhole of the Kinect's focal length, (H, W, 3).
-_RAYS = np.stack([(COLS - WIDTH / 2) / KINECT_FOCAL_PX, (ROWS - HEIGHT / 2) / KINECT_FOCAL_PX, np.ones_like(COLS)], -1)
-_RAYS /= np.linalg.norm(_RAYS, axis=-1, keepdims=True)
+_RAYS = viewing_rays((HEIGHT, WIDTH))
 
 
 def sense_depth(heights: np.ndarray, rng: np.random.Generator, dark: np.ndarray | None = None) -> np.ndarray:
