@@ -180,22 +180,33 @@ def build_augmenter(config: AugmentConfig, seed: int) -> A.Compose:
     ]
     if config.flip:
         transforms.append(A.HorizontalFlip(p=0.5))
-    return A.Compose(
-        transforms,
-        # Keep every corner even when it leaves the frame: a grasp is kept or dropped whole, by its centre.
-        keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
-        additional_targets={"depth": "mask"},
-        seed=seed,
-    )
+    # The grasps' corners are moved here, not as albumentations' keypoints: it moves those in float32,
+    # whose last bits depend on the CPU's vector paths, so the views' grasps would too.
+    return A.Compose(transforms, additional_targets={"depth": "mask"}, seed=seed, save_applied_params=True)
+
+
+def _move_points(points: np.ndarray, applied: list[tuple[str, dict]], width: int) -> np.ndarray:
+    """``(N, 2)`` pixel positions carried through the geometric transforms an augmenter applied, in
+    float64 and elementwise (no BLAS kernel, whose rounding is the CPU's), as albumentations moves
+    keypoints: the affine matrix, then the mirror ``x -> width - 1 - x``."""
+    x, y = points[:, 0], points[:, 1]
+    for name, params in applied:
+        if name == "Affine":
+            m = params["matrix"]
+            x, y = m[0, 0] * x + m[0, 1] * y + m[0, 2], m[1, 0] * x + m[1, 1] * y + m[1, 2]
+        elif name == "HorizontalFlip":
+            x = (width - 1) - x
+    return np.column_stack([x, y])
 
 
 def augment(
     augmenter: A.Compose, rgb: np.ndarray, depth: np.ndarray | None, mask: np.ndarray, grasps: list[Grasp]
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[Grasp]]:
-    """One random copy of a full-frame sample; grasps are rebuilt from their moved corners."""
-    corners = corners_from_array(as_array(grasps)).reshape(-1, 2)
-    inputs = {"image": rgb, "mask": mask.astype(np.uint8), "keypoints": corners}
+    """One random copy of a full-frame sample; grasps are rebuilt from their moved corners (every
+    corner kept even where it leaves the frame: a grasp is kept or dropped whole, by its centre)."""
+    inputs = {"image": rgb, "mask": mask.astype(np.uint8)}
     inputs["depth"] = depth if depth is not None else np.zeros(mask.shape, np.float32)
     out = augmenter(**inputs)
-    moved = array_from_corners(np.asarray(out["keypoints"], dtype=np.float64).reshape(-1, 4, 2))
+    corners = corners_from_array(as_array(grasps)).reshape(-1, 2)
+    moved = array_from_corners(_move_points(corners, out["applied_transforms"], rgb.shape[1]).reshape(-1, 4, 2))
     return out["image"], out["depth"] if depth is not None else None, out["mask"].astype(bool), from_array(moved)

@@ -19,6 +19,7 @@ from importlib.resources import files
 
 import cv2
 import numpy as np
+from skimage.color import hsv2rgb, rgb2hsv
 
 from maskgd.data.synthetic.config import BACKGROUND, BACKGROUND_FAMILIES, HEIGHT, WIDTH, SyntheticConfig, stream
 from maskgd.data.synthetic.drawing import COLS, ROWS, fill, hsv_colour, place, smooth_noise
@@ -134,10 +135,10 @@ def _clutter(rng: np.random.Generator) -> Table:
 
 def _photo(rng: np.random.Generator) -> Table:
     patch = _photo_patch(rng, _PHOTOS[int(rng.integers(len(_PHOTOS)))])
-    hsv = cv2.cvtColor(patch.clip(0, 255).astype(np.uint8), cv2.COLOR_RGB2HSV).astype(np.float32)
-    hsv[..., 0] = (hsv[..., 0] + rng.uniform(0, 180)) % 180
-    hsv[..., 1] *= rng.uniform(0.3, 1.1)
-    recoloured = cv2.cvtColor(hsv.clip(0, 255).astype(np.uint8), cv2.COLOR_HSV2RGB).astype(np.float32)
+    hsv = rgb2hsv(patch / 255.0)  # scikit-image's float64 conversions: OpenCV's uint8 ones round by CPU
+    hsv[..., 0] = (hsv[..., 0] + rng.uniform(0, 1)) % 1
+    hsv[..., 1] = (hsv[..., 1] * rng.uniform(0.3, 1.1)).clip(0, 1)
+    recoloured = hsv2rgb(hsv) * 255
     # Lower contrast, towards a mid-grey: a table is rarely as busy as a photograph.
     return recoloured * rng.uniform(0.5, 1.0) + 128 * rng.uniform(0, 0.5), []
 

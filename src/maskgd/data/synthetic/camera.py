@@ -19,8 +19,8 @@ def cast_shadow(scene: np.ndarray, objects: np.ndarray, rng: np.random.Generator
     if rng.random() < 0.5:
         return
     angle, length = rng.uniform(0, 2 * np.pi), rng.uniform(3, 16)
-    shift = np.float32([[1, 0, length * np.cos(angle)], [0, 1, length * np.sin(angle)]])
-    shadow = cv2.warpAffine(objects.astype(np.float32), shift, (WIDTH, HEIGHT))
+    shift = np.array([[1, 0, length * np.cos(angle)], [0, 1, length * np.sin(angle)]])
+    shadow = cv2.warpAffine(objects.astype(np.float64), shift, (WIDTH, HEIGHT))
     shadow = cv2.GaussianBlur(shadow, (0, 0), rng.uniform(2, 6)) * ~objects
     scene *= 1 - rng.uniform(0.15, 0.35) * shadow[..., None]
 

@@ -1,13 +1,22 @@
-"""Drawing primitives the generator's objects, backgrounds and scenes share."""
+"""Drawing primitives the generator's objects, backgrounds and scenes share.
+
+The same seed writes the same bytes on any x86 CPU: what a CPU's SIMD width can change (a float32
+sine, a float32 blur or colour conversion, whose vector paths round differently from the scalar
+ones) is computed in float64 here and in the modules that draw with these, where a last-bit
+difference cannot move a uint8 pixel; ``tests/test_synthetic_bytes.py`` renders scenes with
+numpy's and OpenCV's vector paths narrowed and compares the files.
+"""
 
 from __future__ import annotations
+
+import colorsys
 
 import cv2
 import numpy as np
 
 from maskgd.data.synthetic.config import HEIGHT, WIDTH
 
-ROWS, COLS = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
+ROWS, COLS = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float64)
 
 
 def fill(parts: list[np.ndarray], shape: tuple[int, int] = (HEIGHT, WIDTH)) -> np.ndarray:
@@ -21,13 +30,14 @@ def fill(parts: list[np.ndarray], shape: tuple[int, int] = (HEIGHT, WIDTH)) -> n
 def hsv_colour(
     rng: np.random.Generator, saturation: tuple[float, float], value: tuple[float, float]
 ) -> tuple[int, int, int]:
-    hsv = np.array([[[rng.uniform(0, 180), rng.uniform(*saturation) * 255, rng.uniform(*value) * 255]]], dtype=np.uint8)
-    return tuple(int(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0])
+    """A colour of random hue with saturation and value (0-1) drawn from the ranges, as RGB 0-255."""
+    hue, sat, val = rng.uniform(0, 1), rng.uniform(*saturation), rng.uniform(*value)
+    return tuple(round(255 * c) for c in colorsys.hsv_to_rgb(hue, sat, val))
 
 
 def smooth_noise(rng: np.random.Generator, cells: int, shape=(HEIGHT, WIDTH)) -> np.ndarray:
     """Low-frequency noise in [0, 1]: random cells resized up."""
-    small = rng.random((cells, int(cells * shape[1] / shape[0]) + 1)).astype(np.float32)
+    small = rng.random((cells, int(cells * shape[1] / shape[0]) + 1))
     return cv2.resize(small, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC).clip(0, 1)
 
 

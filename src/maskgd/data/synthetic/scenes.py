@@ -273,7 +273,7 @@ def generate_multi_object(
         )
         cv2.imwrite(str(folder / f"{stem}instances.png"), scene.instances)
         (folder / f"{stem}objects.json").write_text(
-            json.dumps([{**asdict(o), "grasps": [list(g.as_tuple()) for g in o.grasps]} for o in scene.objects])
+            json.dumps([{**asdict(o), "grasps": [_rounded(g) for g in o.grasps]} for o in scene.objects])
         )
         mapping.append(f"{stem}r.png {_background_name(scene.background_id)}\n")
         targets += len(scene.objects)
@@ -327,6 +327,12 @@ def _write_frame(
     else:
         write_point_cloud(folder / f"{stem}.txt", depth)
     return folder, stem
+
+
+def _rounded(grasp: Grasp) -> list[float]:
+    """A grasp for a JSON file, to a millionth of a pixel or degree: the last bits of a float64 sine
+    or arctangent are the CPU's (numpy's vector paths), and full precision would write them."""
+    return [round(value, 6) for value in grasp.as_tuple()]
 
 
 def _require_empty(out_dir: Path) -> None:
