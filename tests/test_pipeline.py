@@ -18,7 +18,7 @@ from maskgd.data import read_dataset
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
-from maskgd.evaluation import top1_predictions
+from maskgd.evaluation import read_part, top1_predictions
 from maskgd.masks import whiten
 from maskgd.metrics import top1_accuracy
 from maskgd.models.opening import OpeningCheckConfig
@@ -114,6 +114,14 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     whitened = [whiten(i, m) for i, m in zip(images, masks, strict=True)]
     predicted = top1_predictions(detector, whitened, bins=19)
     assert metrics["image_wise"]["maskgd_gt_mask"] == round(top1_accuracy(predicted, truths).accuracy, 4)
+    # The headline row is the deployed path's (issue 29): the registered pipeline, told to grasp the
+    # largest object of each test view handed to it as a frame, scores what the stage reports. A stage
+    # that whitened with the whole predicted mask (its specks too) would differ where a view has several.
+    deployed = Pipeline.from_registry(f"models:/{PIPELINE}@champion", project)
+    frame = (0, 0, deployed.view.size)  # the view itself: cut and resized to the same pixels
+    answers = [deployed.predict(v.image, v.depth, target="largest", crop=frame) for v in read_part(part)[1]]
+    top = [a.objects[0].grasps[0].grasp if a.objects and a.objects[0].grasps else None for a in answers]
+    assert metrics["image_wise"]["maskgd"] == round(top1_accuracy(top, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0
     multi = metrics["multi_object"]
     multi_keys = {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets", "scenes"}

@@ -63,6 +63,26 @@ class MaskLabel:
     cues: tuple[str, ...]
 
 
+# Mask components smaller than this (view pixels) are noise, not objects: the deployed pipeline finds
+# no object in them, and the evaluation whitens its views as the pipeline does.
+MIN_OBJECT_AREA = 30
+
+
+def object_masks(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> list[np.ndarray]:
+    """The objects of a predicted mask, largest first: its 8-connected components of at least
+    ``min_area`` pixels."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    areas = stats[:, cv2.CC_STAT_AREA]
+    return [labels == i for i in sorted((i for i in range(1, count) if areas[i] >= min_area), key=lambda i: -areas[i])]
+
+
+def target_mask(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> np.ndarray:
+    """The object the deployed pipeline grasps in a view of one object (its target ``largest``): the
+    largest of :func:`object_masks`, or no pixel at all."""
+    objects = object_masks(mask, min_area)
+    return objects[0] if objects else np.zeros(mask.shape, dtype=bool)
+
+
 def whiten(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Mask-GD's hand-over between its stages: pixels off the object become pure white, pixels on
     it keep their values."""

@@ -30,7 +30,7 @@ from torch import nn
 
 from maskgd.augment import Framing, ViewConfig, view_image
 from maskgd.data.images import to_tensor
-from maskgd.masks import whiten
+from maskgd.masks import MIN_OBJECT_AREA, object_masks, whiten
 from maskgd.models.detector import decode_detections
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter
@@ -91,7 +91,7 @@ class Pipeline:
         detector: nn.Module,
         view: ViewConfig,
         angle_bins: int,
-        min_object_area: int = 30,
+        min_object_area: int = MIN_OBJECT_AREA,
         turns: int = 1,
         opening: OpeningCheckConfig | None = None,
     ) -> None:
@@ -201,13 +201,8 @@ class Pipeline:
         except ValueError as error:
             raise PipelineError(str(error)) from None
         mask = predict_masks(self.segmenter, [image], [view_depth])[0]
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-        components = sorted(
-            (i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= self.min_object_area),
-            key=lambda i: -stats[i, cv2.CC_STAT_AREA],
-        )
         scale = side / self.view.size
-        view_masks = [labels == i for i in components]
+        view_masks = object_masks(mask, self.min_object_area)
         frame_masks = [_to_frame(m, (height, width), (left, top, side)) for m in view_masks]
         chosen, note = _choose(target, frame_masks)
         whitened = [to_tensor(whiten(image, view_masks[i])) for i in chosen]

@@ -10,7 +10,7 @@ import torch
 
 from maskgd.data.images import to_tensor, write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
-from maskgd.masks import mask_iou, whiten
+from maskgd.masks import mask_iou, target_mask, whiten
 from maskgd.models.segmenter import Segmenter
 from maskgd.table import table_height
 
@@ -57,8 +57,9 @@ def predict_masks(
 
 
 def segment_part(model: Segmenter, part_dir: Path, out_dir: Path, batch_size: int = 16) -> dict:
-    """Whiten every view of a prepared part with its predicted mask; write the whitened images,
-    the predicted masks and the part's index under ``out_dir``. Returns the masks' IoU against the
+    """Whiten every view of a prepared part as the deployed pipeline whitens a view of one object (the
+    largest object its predicted mask finds, :func:`maskgd.masks.target_mask`); write the whitened
+    images, the predicted masks and the part's index under ``out_dir``. Returns the masks' IoU against the
     part's own masks."""
     records = read_index(part_dir)
     ious = []
@@ -67,7 +68,7 @@ def segment_part(model: Segmenter, part_dir: Path, out_dir: Path, batch_size: in
         views = [read_view(part_dir, record) for record in chunk]
         predicted = predict_masks(model, [view.image for view in views], [view.depth for view in views], batch_size)
         for record, view, mask in zip(chunk, views, predicted, strict=True):
-            write_rgb(out_dir / "images" / f"{record.key}.png", whiten(view.image, mask))
+            write_rgb(out_dir / "images" / f"{record.key}.png", whiten(view.image, target_mask(mask)))
             write_mask(out_dir / "masks" / f"{record.key}.png", mask)
             ious.append(mask_iou(mask, view.mask))
     out_dir.mkdir(parents=True, exist_ok=True)

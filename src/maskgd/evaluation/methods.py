@@ -32,7 +32,7 @@ ROWS = {
     "maskgd": ("maskgd", "whitened"),
     "maskgd_gt_mask": ("maskgd", "true_whitened"),
     "whole_image": ("whole_image", "images"),
-    "heuristic": ("heuristic", "predicted_masks"),
+    "heuristic": ("heuristic", "target_masks"),
     "heuristic_gt_mask": ("heuristic", "true_masks"),
 }
 

@@ -1,8 +1,10 @@
 """The parts the methods are scored on, each a dict of per-view lists: ``truths`` (each view's labelled
 grasps), ``images``, ``depths``, where the views have true masks ``true_masks`` and ``true_whitened``
-(the views whitened with them), and, where the segmenter's masks are known, ``predicted_masks`` and
-``whitened``. A prepared test part adds its ``records``, a set of real frames its ``object_ids``,
-``sample_ids`` and the frames it ``skipped``.
+(the views whitened with them), and, where the segmenter's masks are known, ``predicted_masks``,
+``target_masks`` (the largest object each finds, the one the deployed pipeline grasps:
+:func:`maskgd.masks.target_mask`) and ``whitened`` (the views whitened with those). A prepared test
+part adds its ``records``, a set of real frames its ``object_ids``, ``sample_ids`` and the frames it
+``skipped``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from maskgd.data import DatasetError, read_dataset
 from maskgd.data.grouping import group_objects
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import PreparedRecord, read_index, read_view
-from maskgd.masks import mask_iou, whiten
+from maskgd.masks import mask_iou, target_mask, whiten
 from maskgd.models.segmenter import Segmenter
 from maskgd.segment import predict_masks, reads_height
 
@@ -35,8 +37,8 @@ def view_part(
     whitened: Sequence[np.ndarray] | None = None,
 ) -> dict[str, list]:
     """A part of ``views`` (with their true masks where every view has one); given the segmenter's
-    ``predicted_masks``, the views whitened with them too (``whitened``: as the segment stage wrote
-    them; else whitened here)."""
+    ``predicted_masks``, the objects the pipeline would grasp in them and the views whitened with
+    those (``whitened``: as the segment stage wrote them; else whitened here)."""
     part = {
         "truths": [v.grasps for v in views],
         "images": [v.image for v in views],
@@ -45,9 +47,10 @@ def view_part(
     if all(v.mask is not None for v in views):
         part |= {"true_masks": [v.mask for v in views], "true_whitened": [whiten(v.image, v.mask) for v in views]}
     if predicted_masks is not None:
+        targets = [target_mask(mask) for mask in predicted_masks]
         if whitened is None:
-            whitened = [whiten(v.image, mask) for v, mask in zip(views, predicted_masks, strict=True)]
-        part |= {"predicted_masks": list(predicted_masks), "whitened": list(whitened)}
+            whitened = [whiten(v.image, target) for v, target in zip(views, targets, strict=True)]
+        part |= {"predicted_masks": list(predicted_masks), "target_masks": targets, "whitened": list(whitened)}
     return part
 
 
