@@ -199,9 +199,11 @@ evaluate:
   # the fingers would close on (maskgd.models.opening): a detection loses weight x |log(w / needed)|
   # (capped at 1); weight >= 0, 0: no check. finger_margin: the fingers' room beyond the object in view
   # pixels (the synthetic gripper's 6 at the 640 x 480 frame); jaw_share, in (0, 1]: the middle share
-  # of the jaw the stretch is judged over.
+  # of the jaw the stretch is judged over. Off: its rule is the synthetic labeller's own, and on the
+  # Cornell validation objects' frames (which it did not write) 0.2 gained 12 against 11 of 20, not a
+  # shown gain (docs/benchmarks.md).
   opening_check:
-    weight: 0.2
+    weight: 0.0
     finger_margin: 3
     jaw_share: 0.5
   latency_images: 30   # images timed at batch 1, after a warm-up

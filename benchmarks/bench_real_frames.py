@@ -11,7 +11,12 @@ all beyond the angle, or none is within it); or `overlap` (those within the angl
 for which the top-1's opening and jaw are printed beside those of the labelled grasp within the angle
 that overlaps it most, and the frame's median labelled opening and jaw (view pixels).
 
-    python benchmarks/bench_real_frames.py DIR [--set cornell]
+With ``--role validation`` a set with a grouping file is read for its validation objects instead
+(the frames kept apart for choices); with ``--opening-weights 0 0.2`` Mask-GD runs once per opening-check
+weight (the stage's other opening settings kept) and each weight's Mask-GD hits are put against the first
+weight's, frame by frame, with an interval that resamples objects.
+
+    python benchmarks/bench_real_frames.py DIR [--set cornell] [--role validation] [--opening-weights 0 0.2]
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +32,7 @@ import yaml
 
 from maskgd.evaluation import Methods, RealFrameSet, load_real_frames, real_frame_sets
 from maskgd.grasp import Grasp, angle_difference, as_array
-from maskgd.metrics import MAX_ANGLE, MIN_JACCARD, jaccard_matrix
+from maskgd.metrics import MAX_ANGLE, MIN_JACCARD, jaccard_matrix, paired_difference
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.pipeline import Pipeline
@@ -96,28 +102,68 @@ def diagnose_set(frames: RealFrameSet, pipeline: Pipeline, methods: Methods) -> 
     }
 
 
+def opening_weights_compared(sets: dict[str, dict], weights: list[float]) -> dict:
+    """Per set, each weight's Mask-GD hits minus the first weight's on the same frames, resampling objects."""
+    compared = {}
+    for name, by_weight in sets.items():
+        rows = {weight: report["per_frame"] for weight, report in by_weight.items()}
+        objects = [row["object"] for row in rows[weights[0]]]
+        first = [row["maskgd"]["hit"] for row in rows[weights[0]]]
+        compared[name] = {}
+        for weight in weights[1:]:
+            difference, low, high = paired_difference([row["maskgd"]["hit"] for row in rows[weight]], first, objects)
+            compared[name][f"{weight} - {weights[0]}"] = {
+                "difference": round(difference, 4), "interval": [round(low, 4), round(high, 4)], "unit": "objects",
+            }  # fmt: skip
+    return compared
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("project", type=Path, help="a project whose default dvc repro has run")
     parser.add_argument("--set", dest="names", action="append", help="only this set of real frames (repeatable)")
+    parser.add_argument("--role", help="read this role's objects of a set with a grouping file (validation, test)")
+    parser.add_argument("--opening-weights", type=float, nargs="+", help="opening-check weights to compare")
     args = parser.parse_args()
     project = args.project.resolve()
     params = yaml.safe_load((project / "params.yaml").read_text())
     stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
     models = project / "models"
-    opening = OpeningCheckConfig(**stage["opening_check"])
-    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=stage["turns"], opening=opening)
+    weights = args.opening_weights or [stage["opening_check"]["weight"]]
+    pipelines = {
+        weight: Pipeline.from_checkpoints(
+            models / "segmenter",
+            models / "grasp",
+            turns=stage["turns"],
+            opening=OpeningCheckConfig(**(stage["opening_check"] | {"weight": weight})),
+        )
+        for weight in weights
+    }
     whole = QuarterTurnEnsemble(load_trained(GraspLitModule, models / "grasp_whole_image").model, stage["turns"], bins)
-    methods = Methods(bins, pipeline.detect, whole, stage["heuristic"])
     # Relative paths are the evaluate stage's, which runs in the project.
     sets = [s for s in real_frame_sets(stage["real_frames"], project) if not args.names or s.name in args.names]
+    if args.role:
+        sets = [replace(s, role=args.role) if s.objects is not None else s for s in sets]
+    diagnosed = {
+        frames.name: {
+            weight: diagnose_set(frames, pipeline, Methods(bins, pipeline.detect, whole, stage["heuristic"]))
+            for weight, pipeline in pipelines.items()
+        }
+        for frames in sets
+    }
     report = {
         "benchmark": "real-frame misses, zero-shot",
         **context(),
         "project": str(project),
-        "view_size": pipeline.view.size,
-        "sets": {frames.name: diagnose_set(frames, pipeline, methods) for frames in sets},
+        "role": args.role,
+        "view_size": pipelines[weights[0]].view.size,
+        "opening_weights": weights,
     }
+    if len(weights) == 1:
+        report["sets"] = {name: by_weight[weights[0]] for name, by_weight in diagnosed.items()}
+    else:
+        report["sets"] = {name: {str(w): r for w, r in by_weight.items()} for name, by_weight in diagnosed.items()}
+        report["maskgd_against_first_weight"] = opening_weights_compared(diagnosed, weights)
     print(json.dumps(report, indent=1))
 
 
