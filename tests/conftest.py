@@ -184,6 +184,8 @@ TINY_TRAINING = {
     "train_grasp.batch_size": 2,
     "evaluate.latency_images": 3,
     "evaluate.overlays": 1,
+    # On (the default has it off), so the stage's Mask-GD rows are seen to go through the deployed check.
+    "evaluate.opening_check.weight": 0.2,
 }
 
 

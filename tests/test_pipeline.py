@@ -8,6 +8,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -19,7 +20,7 @@ from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
 from maskgd.evaluation import read_part, top1_predictions
-from maskgd.masks import whiten
+from maskgd.masks import mask_iou, whiten
 from maskgd.metrics import top1_accuracy
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.pipeline import Pipeline
@@ -127,7 +128,14 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     multi_keys = {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets", "scenes"}
     assert set(multi) == multi_keys | {"differences"} and multi["interval_over"] == "scenes" and multi["scenes"] == 2
     assert multi["targets"] >= 4
-    assert 0 <= metrics["segmentation_iou"] <= 1 and metrics["fps"] > 0
+    # The segmenter's IoU is the segment stage's masks against the test views' own, over both tests.
+    segmented, prepared = project / "data/segmented/synthetic", project / "data/prepared/synthetic"
+    ious = [
+        mask_iou(read_mask(segmented / test / "masks" / name), read_mask(prepared / test / "masks" / name))
+        for test in ("test_image_wise", "test_object_wise")
+        for name in (f"{r.key}.png" for r in read_index(prepared / test))
+    ]
+    assert metrics["segmentation_iou"] == round(float(np.mean(ious)), 4) and metrics["fps"] > 0
     # Taken apart by table family, the pooled test and the shifted scenes add up to the whole.
     for whole, by_family in (
         ("pooled_test", "pooled_test_by_family"),

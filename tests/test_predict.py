@@ -192,12 +192,25 @@ def bundle(tmp_path_factory) -> Path:
     return Pipeline(segmenter, tiny_detector(), VIEW, 19).save(tmp_path_factory.mktemp("bundle") / "pipeline")
 
 
-def test_a_saved_pipeline_loads_back_and_predicts_the_same(bundle, synthetic_root):
+def test_a_saved_pipeline_loads_back_and_predicts_the_same(tmp_path, synthetic_root):
+    """The loaded bundle answers as the pipeline that was saved, grasp for grasp, and holds its very
+    weights: fails where saving or loading drops a weight or a setting (a detector built afresh on
+    load, a view of another size), which two loads of one bundle, compared with each other, cannot."""
+    torch.manual_seed(0)
+    segmenter = Segmenter(SegmenterConfig(**TINY_SEGMENTER))
+    with torch.no_grad():
+        segmenter.heads[0].bias.fill_(10.0)  # untrained, it finds nothing; so, one object: the whole view
+    saved = Pipeline(segmenter, tiny_detector(), VIEW, 19)
+    loaded = Pipeline.load(saved.save(tmp_path / "pipeline"))
     sample = next(iter(read_cornell(synthetic_root)))
-    first = Pipeline.load(bundle).predict(sample.rgb).to_dict()
-    assert first == Pipeline.load(bundle).predict(sample.rgb).to_dict()
+    expected = saved.predict(sample.rgb).to_dict()
+    assert [len(o["grasps"]) for o in expected["objects"]] == [5]  # grasps to compare
+    assert loaded.predict(sample.rgb).to_dict() == expected
+    for before, after in ((saved.segmenter, loaded.segmenter), (saved.detector, loaded.detector)):
+        weights = after.state_dict()
+        assert all(torch.equal(value, weights[name]) for name, value in before.state_dict().items())
     with pytest.raises(PipelineError, match="not a readable pipeline bundle"):
-        Pipeline.load(bundle.parent)
+        Pipeline.load(tmp_path)
 
 
 def test_a_bundle_keeps_its_turns_and_opening_check(bundle, tmp_path):

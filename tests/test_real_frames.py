@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -149,7 +150,9 @@ def test_a_set_without_true_masks_is_scored_without_true_mask_rows(cornell_set, 
     assert not {"maskgd_gt_mask", "heuristic_gt_mask"} & set(block)
     assert set(block["differences"]) == {"maskgd-whole_image", "maskgd-heuristic"}
     assert block["segmentation_iou"] is None and block["true_masks"].startswith("absent")
-    assert 0 <= block["mask_area_fraction"] <= 1
+    # The masks' share of the view is the segmenter's masks' on these very frames (a table-wide blob shows here).
+    masks = load_real_frames(frames, VIEW, segmenter)["predicted_masks"]
+    assert block["mask_area_fraction"] == round(float(np.mean([m.mean() for m in masks])), 4)
     assert (block["images"], block["objects"], block["interval_over"], block["role"]) == (3, 2, "objects", "test")
     assert [Path(s["path"]).name for s in block["frames_skipped"]] == ["pcd0102r.png", "pcd0103r.png"]
 

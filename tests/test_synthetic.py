@@ -157,13 +157,14 @@ def test_shapes_are_drawn_with_the_hard_ones_twice_as_often():
 
 def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
     # Grasps off the centroid or off the principal axis: with the true mask, the heuristic (in the
-    # frame's pixels, twice the views') fails most rings, mugs and U shapes; the labels themselves pass.
+    # frame's pixels, twice the views') fails most rings, mugs and U shapes, where every label is one
+    # the gripper can close (no finger on the object): fails on labels that put a finger down on it.
     config = SyntheticConfig(images=66, images_per_object=3)
     generate(tmp_path / "raw", config)
     dataset = read_cornell(tmp_path / "raw")
     truths = [s.grasps for s in dataset]
     heuristic = image_successes([principal_axis_grasp(s.mask, 50, 24) for s in dataset], truths)
-    assert image_successes([t[0] for t in truths], truths).all()
+    assert [fingers_on_mask(s.mask, s.grasps) for s in dataset] == [0.0] * len(dataset)
     assert heuristic.mean() < 0.7
     shapes = [make_object(config, int(s.object_id)).shape for s in dataset]
     hard = [ok for ok, shape in zip(heuristic, shapes, strict=True) if shape in ("ring", "mug", "U")]
