@@ -60,7 +60,10 @@ def sense_depth(heights: np.ndarray, rng: np.random.Generator, dark: np.ndarray 
     tilt, azimuth = np.radians(rng.uniform(0, 35)), rng.uniform(0, 2 * np.pi)
     normal = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)], np.float32)
     distance_m = rng.uniform(0.6, 0.9)
-    depth = (distance_m - heights) / (_RAYS @ normal)  # range along each ray to the raised surface
+    # Range along each ray to the raised surface; the dot product written out, since a BLAS kernel's
+    # rounding is the CPU's.
+    facing = _RAYS[..., 0] * normal[0] + _RAYS[..., 1] * normal[1] + _RAYS[..., 2] * normal[2]
+    depth = (distance_m - heights) / facing
     if rng.random() < 0.5:
         depth = depth * _RAYS[..., 2]
     noise = rng.uniform(0.5, 1.5) * 0.001 * depth**2  # metres at a metre
