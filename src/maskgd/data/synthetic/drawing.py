@@ -1,10 +1,10 @@
 """Drawing primitives the generator's objects, backgrounds and scenes share.
 
-The same seed writes the same bytes on any x86 CPU: what a CPU's SIMD width can change (a float32
-sine, a float32 blur or colour conversion, whose vector paths round differently from the scalar
-ones) is computed in float64 here and in the modules that draw with these, where a last-bit
-difference cannot move a uint8 pixel; ``tests/test_synthetic_bytes.py`` renders scenes with
-numpy's and OpenCV's vector paths narrowed and compares the files.
+The same seed should write the same bytes on any x86 CPU: what a CPU's vector width can change (a
+float32 sine, a float32 blur or colour conversion, a BLAS kernel) is computed in float64 or exact
+arithmetic here and in the modules that draw with these, where a last-bit difference moves a stored
+value only at a rounding boundary; ``tests/test_synthetic_bytes.py`` renders scenes with numpy's,
+OpenCV's and OpenBLAS's paths held to SSE and compares the files.
 """
 
 from __future__ import annotations
