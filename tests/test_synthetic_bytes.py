@@ -4,8 +4,9 @@ numpy, OpenCV and OpenBLAS each pick a code path for the CPU they find; a float3
 conversion rounds differently on a wider path, and a stored pixel moves. These tests run the synthetic
 world (every table family, the held-out family, multi-object scenes), the automatic labeller and the
 augment stage's views once as this CPU runs them and once with every library held to its SSE paths
-(the switches each library reads at start-up), and compare every file written. It cannot exercise an
-AVX-512 path on a CPU without one; what may differ there is said in docs/benchmarks.md."""
+(the switches each library reads at start-up), and compare every file written. On an AVX-512 CPU that
+compares its AVX-512 paths with SSE, on an AVX2 CPU its AVX2 paths; docs/benchmarks.md says on which
+CPUs it has passed."""
 
 import json
 import os
@@ -14,10 +15,11 @@ import sys
 import textwrap
 
 # What each library reads at import: numpy's dispatch groups above its x86-64-v2 baseline, OpenCV's
-# dispatched extensions, OpenBLAS's kernel set (Nehalem: SSE only).
+# dispatched extensions (its AVX-512 groups by their own names: disabling AVX2 leaves them on),
+# OpenBLAS's kernel set (Nehalem: SSE only). A name the CPU lacks only draws a warning.
 NARROW = {
     "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
-    "OPENCV_CPU_DISABLE": "AVX2,FMA3,AVX,POPCNT,SSSE3",
+    "OPENCV_CPU_DISABLE": "AVX512-SKX,AVX512-CLX,AVX_VNNI,FP16,AVX2,FMA3,AVX,POPCNT,SSSE3",
     "OPENBLAS_CORETYPE": "Nehalem",
 }
 
