@@ -2,8 +2,10 @@
 
 Shapes are chosen so that a grasp is not simply the centroid closed across the principal axis: L, T
 and U shapes, rings and mugs whose centroid lies off the object or on a part too wide to grasp, tools
-with a head and a shaft, alongside boxes, discs, bars and irregular polygons. Each object has its own
-size and proportions, so a fixed-size rectangle fits only some of them.
+with a head and a shaft, alongside boxes, discs, bars and irregular polygons; and pens, thin and barely
+raised (a marker lies 1-2 cm high), which a height channel hardly shows, so that the segmenter learns to
+find an object by its colours too, as Cornell's pens and markers need. Each object has its own size and
+proportions, so a fixed-size rectangle fits only some of them.
 """
 
 from __future__ import annotations
@@ -15,9 +17,12 @@ import numpy as np
 from maskgd.data.synthetic.config import OBJECT, SyntheticConfig, stream
 from maskgd.data.synthetic.drawing import COLS, ROWS, hsv_colour
 
-SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon")
-# Shapes whose grasps lie off the centroid or off the principal axis are drawn twice as often.
-_SHAPE_WEIGHTS = np.array([1, 1, 1, 2, 1, 2, 1, 2, 2, 2, 1], dtype=np.float64) / 16
+SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen")
+# Shapes whose grasps lie off the centroid or off the principal axis are drawn twice as often, and pens,
+# whose height is the hardest to see.
+_SHAPE_WEIGHTS = np.array([1, 1, 1, 2, 1, 2, 1, 2, 2, 2, 1, 2], dtype=np.float64) / 18
+# A pen's height above the table is its diameter, in metres.
+_PEN_HEIGHT_M = (0.007, 0.016)
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,9 @@ def shape_parts(shape: str, rng: np.random.Generator) -> list[np.ndarray]:
         shaft, shaft_width = rng.uniform(110, 190), rng.uniform(10, 18)
         head, head_width = rng.uniform(45, 75), rng.uniform(18, 30)
         return [rectangle(shaft, shaft_width), rectangle(head_width, head, shaft / 2 + head_width / 2 - 1, 0)]
+    if shape == "pen":  # a thin shaft and a slightly wider cap over one end
+        shaft, width, cap = rng.uniform(70, 150), rng.uniform(7, 14), rng.uniform(15, 30)
+        return [rectangle(shaft, width), rectangle(cap, width + rng.uniform(1, 4), (shaft - cap) / 2, 0)]
     if shape == "polygon":
         count = int(rng.integers(5, 10))
         angles = np.sort(rng.uniform(0, 2 * np.pi, count))
@@ -138,7 +146,7 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
         colour=colour,
         second_colour=hsv_colour(rng, (0.2, 1.0), (0.2, 0.8)),
         texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
-        height_m=float(rng.uniform(0.01, 0.08)),  # from a flat phone to a mug
+        height_m=float(rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)),  # a phone to a mug
     )
 
 
