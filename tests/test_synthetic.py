@@ -155,6 +155,20 @@ def test_shapes_are_drawn_with_the_hard_ones_twice_as_often():
     assert counts["ring"] + counts["mug"] + counts["U"] > 2.5 * (counts["box"] + counts["disc"] + counts["bar"]) / 2
 
 
+
+def test_pens_are_thin_and_barely_raised_and_the_rest_stand_taller():
+    """Fails if pens lose what they are there to teach (a segmenter that finds a thin object lying
+    1-2 cm high, as Cornell's markers): a pen drawn 1-8 cm high as the others, or as wide as a bar."""
+    config = SyntheticConfig(images=600, images_per_object=1)
+    objects = [make_object(config, i) for i in range(config.objects)]
+    pens = [o for o in objects if o.shape == "pen"]
+    assert len(pens) > 0.08 * len(objects)
+    assert all(0.007 <= pen.height_m <= 0.016 for pen in pens)
+    assert all(o.height_m >= 0.01 for o in objects if o.shape != "pen")
+    # The shaft lies along x in the object's own frame: its width is its extent in y.
+    widths = [np.ptp(pen.parts[0][:, 1]) for pen in pens]
+    assert max(widths) <= 14 * config.object_scale[1] / 0.83 and np.median(widths) < 14
+
 def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
     # Grasps off the centroid or off the principal axis: with the true mask, the heuristic (in the
     # frame's pixels, twice the views') fails most rings, mugs and U shapes, where every label is one
