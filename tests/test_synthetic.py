@@ -1,4 +1,5 @@
 import hashlib
+from collections import Counter
 from dataclasses import replace
 
 import numpy as np
@@ -155,7 +156,6 @@ def test_shapes_are_drawn_with_the_hard_ones_twice_as_often():
     assert counts["ring"] + counts["mug"] + counts["U"] > 2.5 * (counts["box"] + counts["disc"] + counts["bar"]) / 2
 
 
-
 def test_pens_are_thin_and_barely_raised_and_the_rest_stand_taller():
     """Fails if pens lose what they are there to teach (a segmenter that finds a thin object lying
     1-2 cm high, as Cornell's markers): a pen drawn 1-8 cm high as the others, or as wide as a bar."""
@@ -169,18 +169,24 @@ def test_pens_are_thin_and_barely_raised_and_the_rest_stand_taller():
     widths = [np.ptp(pen.parts[0][:, 1]) for pen in pens]
     assert max(widths) <= 14 * config.object_scale[1] / 0.83 and np.median(widths) < 14
 
+
 def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
     # Grasps off the centroid or off the principal axis: with the true mask, the heuristic (in the
     # frame's pixels, twice the views') fails most rings, mugs and U shapes, where every label is one
     # the gripper can close (no finger on the object): fails on labels that put a finger down on it.
+    # Its rate is read per shape and weighted by how often the default world draws each: 22 objects
+    # draw too few of each shape for their own mix to stand for the default's.
     config = SyntheticConfig(images=66, images_per_object=3)
     generate(tmp_path / "raw", config)
     dataset = read_cornell(tmp_path / "raw")
     truths = [s.grasps for s in dataset]
     heuristic = image_successes([principal_axis_grasp(s.mask, 50, 24) for s in dataset], truths)
     assert [fingers_on_mask(s.mask, s.grasps) for s in dataset] == [0.0] * len(dataset)
-    assert heuristic.mean() < 0.7
     shapes = [make_object(config, int(s.object_id)).shape for s in dataset]
+    drawn = SyntheticConfig(images=2000, images_per_object=1)
+    mix = Counter(make_object(drawn, i).shape for i in range(len(SHAPES), drawn.objects))
+    rate = {shape: heuristic[np.array(shapes) == shape].mean() for shape in set(shapes)}
+    assert sum(mix[shape] * rate[shape] for shape in rate) / sum(mix[shape] for shape in rate) < 0.7
     hard = [ok for ok, shape in zip(heuristic, shapes, strict=True) if shape in ("ring", "mug", "U")]
     assert len(hard) >= 9 and np.mean(hard) < 0.35
     for sample, shape in zip(dataset, shapes, strict=True):
