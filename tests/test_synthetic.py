@@ -148,10 +148,14 @@ def test_objects_recur_in_several_poses_anywhere_in_the_work_area(tmp_path):
     assert (spread > 0.25 * config.work_area).all()
 
 
+def drawn_shapes(objects: int = 2000) -> Counter:
+    """How often the default world draws each shape (past the first objects, which take each in turn)."""
+    config = SyntheticConfig(images=objects, images_per_object=1)
+    return Counter(make_object(config, i).shape for i in range(len(SHAPES), config.objects))
+
+
 def test_shapes_are_drawn_with_the_hard_ones_twice_as_often():
-    config = SyntheticConfig(images=2000, images_per_object=1)
-    drawn = [make_object(config, i).shape for i in range(len(SHAPES), config.objects)]
-    counts = {shape: drawn.count(shape) for shape in SHAPES}
+    counts = drawn_shapes()
     assert set(counts) == set(SHAPES) and min(counts.values()) > 0
     assert counts["ring"] + counts["mug"] + counts["U"] > 2.5 * (counts["box"] + counts["disc"] + counts["bar"]) / 2
 
@@ -183,8 +187,7 @@ def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
     heuristic = image_successes([principal_axis_grasp(s.mask, 50, 24) for s in dataset], truths)
     assert [fingers_on_mask(s.mask, s.grasps) for s in dataset] == [0.0] * len(dataset)
     shapes = [make_object(config, int(s.object_id)).shape for s in dataset]
-    drawn = SyntheticConfig(images=2000, images_per_object=1)
-    mix = Counter(make_object(drawn, i).shape for i in range(len(SHAPES), drawn.objects))
+    mix = drawn_shapes()
     rate = {shape: heuristic[np.array(shapes) == shape].mean() for shape in set(shapes)}
     assert sum(mix[shape] * rate[shape] for shape in rate) / sum(mix[shape] for shape in rate) < 0.7
     hard = [ok for ok, shape in zip(heuristic, shapes, strict=True) if shape in ("ring", "mug", "U")]
