@@ -4,7 +4,7 @@ import pytest
 from maskgd.data.cornell import read_rectangles
 from maskgd.data.images import read_depth
 from maskgd.grasp import as_array, corners_from_array
-from maskgd.table import fit_table, table_height
+from maskgd.table import TableSurface, fit_table, table_height
 
 from conftest import CORNELL_OFFICIAL, require
 
@@ -42,6 +42,19 @@ def test_table_height_of_a_plane_with_an_object():
     height = table_height(depth)
     assert np.allclose(height[40:70, 60:100], 0.04, atol=1e-5)
     assert np.abs(height[:30]).max() < 1e-5
+
+
+def test_the_surface_is_its_cubic_at_every_pixel():
+    """Each term ``x^i y^j`` (coordinates centred and scaled by the width) lands on its own pixels:
+    the surface evaluated term by term at a few pixels, against the frame-wide evaluation."""
+    powers = [(i, j) for i in range(4) for j in range(4 - i)]
+    coefficients = np.random.default_rng(0).normal(0, 0.1, len(powers))
+    height, width = 48, 64
+    surface = TableSurface(coefficients, (height, width)).depth()
+    for row, col in [(0, 0), (47, 63), (24, 32), (5, 50)]:
+        x, y = (col - width / 2) / width, (row - height / 2) / width
+        expected = sum(c * x**i * y**j for c, (i, j) in zip(coefficients, powers, strict=True))
+        assert surface[row, col] == pytest.approx(expected, abs=1e-12)
 
 
 def test_same_depth_same_surface():

@@ -67,9 +67,17 @@ class TableSurface:
     shape: tuple[int, int]
 
     def depth(self) -> np.ndarray:
-        """The surface's depth at every pixel of the frame."""
-        rows, cols = np.mgrid[0 : self.shape[0], 0 : self.shape[1]].astype(np.float64)
-        return _terms(cols, rows, self.shape) @ self.coefficients
+        """The surface's depth at every pixel of the frame: ``sum_j y^j P_j(x)``, one cubic ``P_j`` of
+        the column per power of the row, so the ten terms are never built per pixel (they cost a third
+        of a Cornell frame's labelling)."""
+        height, width = self.shape
+        x = (np.arange(width, dtype=np.float64) - width / 2) / width
+        y = (np.arange(height, dtype=np.float64) - height / 2) / width
+        surface = np.zeros(self.shape)
+        for j in range(4):
+            along_row = sum(c * x**i for c, (i, power) in zip(self.coefficients, _POWERS, strict=True) if power == j)
+            surface += y[:, None] ** j * along_row[None, :]
+        return surface
 
 
 def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> tuple[np.ndarray, np.ndarray] | None:
