@@ -3,12 +3,13 @@ has run: what a knob does, without re-running the pipeline.
 
 ``segmenter``: the segmenter trained as the train_segmenter stage trains it (same DataModule, same
 LightningModule) with ``-S`` overrides of ``train_segmenter``; prints its mask IoU on the validation
-views, on the test views per table family, on the held-out family's views and on each set of real
-frames of ``evaluate.real_frames`` (there also the masks' share of the view, all a set without true
-masks gives). ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it
-(on views whitened with their labelled masks, Lightning's validation on the segmenter's), with ``-S``
-overrides of ``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy
-on the validation and test views whitened with their true masks, per shape too. ``--augment
+views. ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it (on views whitened
+with their labelled masks, Lightning's validation on the segmenter's), with ``-S`` overrides of
+``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy on the
+validation views whitened with their true masks, per shape too. ``--with-test`` adds what a choice
+must not read (the project's reported figures): the test views (the segmenter's per table family), the
+held-out family's views and, for the segmenter, each set of real frames of ``evaluate.real_frames``
+(there also the masks' share of the view, all a set without true masks gives). ``--augment
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
 changed (the project's other data is linked, not copied). ``--world DIR`` (``grasp``) scores the detector
 on a world of another seed too (``benchmarks/bench_turns.py`` makes one): 408 views of objects that
@@ -110,7 +111,7 @@ def trainer(max_epochs: int, settings: dict) -> L.Trainer:
     )  # fmt: skip
 
 
-def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) -> dict:
+def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path, with_test: bool) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     inputs = stage["model"].get("inputs", "rgb")
     module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
@@ -124,13 +125,15 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
     families = read_image_families(project / "data/raw" / params["dataset"])
     figures: dict = {"fit_seconds": round(seconds, 1)}
     by_family: dict[str, list[float]] = {}
-    for part in ("val", *TEST_PARTS, "background_shift"):
+    for part in ("val", *TEST_PARTS, "background_shift") if with_test else ("val",):
         records, views = read_part(prepared / part)
         ious = view_ious(predicted_part(views, network))
         figures[part] = round(float(np.mean(ious)), 4)
         if part in TEST_PARTS:
             for record, iou in zip(records, ious, strict=True):
                 by_family.setdefault(families[record.sample_id], []).append(iou)
+    if not with_test:
+        return figures
     figures["test_by_family"] = {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())}
     # Per set of real frames: the masks' IoU (None without true masks) and their share of the view.
     for frames in real_frame_sets(params["evaluate"]["real_frames"], project):
@@ -143,7 +146,9 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path) 
     return figures
 
 
-def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path, world: Path | None) -> dict:
+def grasp_figures(
+    params: dict, stage: dict, prepared: Path, segmented: Path, world: Path | None, with_test: bool
+) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
     data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
@@ -153,7 +158,7 @@ def grasp_figures(params: dict, stage: dict, prepared: Path, segmented: Path, wo
     seconds = time.perf_counter() - began
     detector = module.model.float().eval()
     figures: dict = {"fit_seconds": round(seconds, 1)}
-    figures |= true_mask_accuracy(detector, params, prepared, ("val", *TEST_PARTS), bins)
+    figures |= true_mask_accuracy(detector, params, prepared, ("val", *TEST_PARTS) if with_test else ("val",), bins)
     if world is not None:
         world_params = yaml.safe_load((world / "params.yaml").read_text())
         figures["world"] = true_mask_accuracy(
@@ -193,6 +198,9 @@ def main() -> None:
     parser.add_argument(
         "--world", type=Path, help="grasp: also score on this world's views (a bench_turns.py world of another seed)"
     )
+    parser.add_argument(
+        "--with-test", action="store_true", help="also score the test views and the real frames (reported figures)"
+    )
     args = parser.parse_args()
     project = args.project.resolve()
     params = yaml.safe_load((project / "params.yaml").read_text())
@@ -204,9 +212,9 @@ def main() -> None:
         source = remade_views(project, params, augmentation, Path(scratch)) if augmentation else project
         prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
         if args.stage == "segmenter":
-            figures = segmenter_figures(project, params, stage, prepared)
+            figures = segmenter_figures(project, params, stage, prepared, args.with_test)
         else:
-            figures = grasp_figures(params, stage, prepared, segmented, args.world)
+            figures = grasp_figures(params, stage, prepared, segmented, args.world, args.with_test)
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
     changed = {key: changes, "augment.augmentation": augmentation}
     print(json.dumps(header | {"changed": changed, "figures": figures}, indent=1))
