@@ -41,7 +41,16 @@ from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.pipeline import Pipeline
 from maskgd.registry import promote_evaluated
 from maskgd.serving import log_pipeline_model
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, experiment_id, provenance_tags, use_store
+from maskgd.tracking import (
+    GRASP,
+    GRASP_WHOLE_IMAGE,
+    PIPELINE,
+    PIPELINE_RGB_ONLY,
+    SEGMENTER,
+    experiment_id,
+    provenance_tags,
+    use_store,
+)
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 
@@ -62,7 +71,8 @@ def main() -> None:
     deployable = Pipeline.from_checkpoints(Path("models/segmenter"), Path("models/grasp"), turns=turns, opening=opening)
     # The baseline looks as Mask-GD does, with no mask to check against. The multi-object test shows
     # it each scene once per target: answered from memory.
-    whole_image = MemoisedDetector(load_trained(GraspLitModule, Path("models/grasp_whole_image")).model)
+    whole_image_detector = load_trained(GraspLitModule, Path("models/grasp_whole_image")).model
+    whole_image = MemoisedDetector(whole_image_detector)
     methods = Methods(bins, deployable.detect, QuarterTurnEnsemble(whole_image, turns, bins), stage["heuristic"])
     seed = stage["seed"]
 
@@ -116,8 +126,13 @@ def main() -> None:
             for model, stem in trained.items()
         }
         decisions = promote_evaluated(client, versions, metrics, tests.tests, split_id)
-        # The deployable model: segmenter and Mask-GD detector in one pyfunc, scored as Mask-GD.
-        bundle = {PIPELINE: log_pipeline_model(deployable, PIPELINE).registered_model_version}
+        # The deployable models: segmenter and Mask-GD detector in one pyfunc, scored as Mask-GD; and for
+        # cameras without depth the whole-image detector as a pipeline, scored as its row.
+        colours_only = Pipeline.whole_image(whole_image_detector, deployable.view, bins, turns)
+        bundle = {
+            PIPELINE: log_pipeline_model(deployable, PIPELINE).registered_model_version,
+            PIPELINE_RGB_ONLY: log_pipeline_model(colours_only, PIPELINE_RGB_ONLY).registered_model_version,
+        }
         decisions += promote_evaluated(client, bundle, metrics, tests.tests, split_id)
     promotion = [vars(decision) for decision in decisions]
     write_json(REPORTS / "promotion.json", {"decisions": promotion})

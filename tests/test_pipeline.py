@@ -25,7 +25,7 @@ from maskgd.metrics import top1_accuracy
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.pipeline import Pipeline
 from maskgd.registry import promote
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, SEGMENTER, use_store
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, PIPELINE_RGB_ONLY, SEGMENTER, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
@@ -120,9 +120,17 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     # that whitened with the whole predicted mask (its specks too) would differ where a view has several.
     deployed = Pipeline.from_registry(f"models:/{PIPELINE}@champion", project)
     frame = (0, 0, deployed.view.size)  # the view itself: cut and resized to the same pixels
-    answers = [deployed.predict(v.image, v.depth, target="largest", crop=frame) for v in read_part(part)[1]]
+    views = read_part(part)[1]
+    answers = [deployed.predict(v.image, v.depth, target="largest", crop=frame) for v in views]
     top = [a.objects[0].grasps[0].grasp if a.objects and a.objects[0].grasps else None for a in answers]
     assert metrics["image_wise"]["maskgd"] == round(top1_accuracy(top, truths).accuracy, 4)
+    # The pipeline registered for cameras without depth is the whole-image row's detector: given no
+    # depth map, it scores that row.
+    colours_only = Pipeline.from_registry(f"models:/{PIPELINE_RGB_ONLY}@champion", project)
+    answers = [colours_only.predict(v.image, None, crop=frame) for v in views]
+    assert all(len(a.objects) == 1 for a in answers)  # the view is its one object: nothing whitened
+    top = [a.objects[0].grasps[0].grasp if a.objects[0].grasps else None for a in answers]
+    assert metrics["image_wise"]["whole_image"] == round(top1_accuracy(top, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0
     multi = metrics["multi_object"]
     multi_keys = {"maskgd", "whole_image", "whole_image_on_target", "ci95", "interval_over", "targets", "scenes"}
@@ -173,7 +181,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     dvc(project, "plots", "show", "--out", "plots_html")
 
     client = use_store(project)  # the stages found the store through the repository root
-    for name in (SEGMENTER, GRASP, GRASP_WHOLE_IMAGE, PIPELINE):
+    for name in (SEGMENTER, GRASP, GRASP_WHOLE_IMAGE, PIPELINE, PIPELINE_RGB_ONLY):
         assert client.get_model_version_by_alias(name, "champion").version == 1
     training = client.get_run(json.loads((project / "metrics/train_grasp_maskgd.json").read_text())["mlflow_run_id"])
     assert "val/accuracy" in training.data.metrics

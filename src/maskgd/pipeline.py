@@ -108,6 +108,13 @@ class Pipeline:
     def opening(self) -> OpeningCheckConfig:
         return self.detect.config
 
+    @classmethod
+    def whole_image(cls, detector: nn.Module, view: ViewConfig, angle_bins: int, turns: int = 1) -> Pipeline:
+        """The whole-image detector as a pipeline: the view is its one object, nothing is whitened and no
+        depth is read. The evaluation's baseline, and what the evaluate stage registers for cameras
+        without depth (``maskgd-rgb-only``)."""
+        return cls(WholeView(), detector, view, angle_bins, turns=turns)
+
     def with_turns(self, turns: int) -> Pipeline:
         """The same models, looking ``turns`` quarter turns (more accurate or faster than as saved)."""
         return Pipeline(
@@ -191,7 +198,10 @@ class Pipeline:
         frames another camera (see the module)."""
         rgb = _check_image(rgb, depth, self.view)
         if depth is None and reads_height(self.segmenter):
-            raise PipelineError("this segmenter reads height above the table: give the depth map too")
+            raise PipelineError(
+                "this segmenter reads height above the table: give the depth map too (a camera without depth: "
+                "models:/maskgd-rgb-only@champion)"
+            )
         height, width = rgb.shape[:2]
         if isinstance(crop, int | np.integer) and crop > min(height, width):
             # Cut to the frame, the square would show objects at another scale than the one asked for.

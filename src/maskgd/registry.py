@@ -17,12 +17,17 @@ from dataclasses import dataclass
 from mlflow import MlflowClient
 from mlflow.exceptions import MlflowException
 
-from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE
+from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, PIPELINE_RGB_ONLY
 
 CHAMPION, CHALLENGER = "champion", "challenger"
 SCORE_TAG, SPLIT_TAG = "test_score", "test_split"
 # The row of the evaluation's tests each registered model is scored by; the segmenter: its mask IoU.
-EVALUATED_ROW = {GRASP: "maskgd", GRASP_WHOLE_IMAGE: "whole_image", PIPELINE: "maskgd"}
+EVALUATED_ROW = {
+    GRASP: "maskgd",
+    GRASP_WHOLE_IMAGE: "whole_image",
+    PIPELINE: "maskgd",
+    PIPELINE_RGB_ONLY: "whole_image",
+}
 
 
 class RegistryError(LookupError):

@@ -20,6 +20,7 @@ SEGMENTER = "maskgd-segmenter"
 GRASP = "maskgd-grasp"
 GRASP_WHOLE_IMAGE = "maskgd-grasp-whole-image"
 PIPELINE = "maskgd"
+PIPELINE_RGB_ONLY = "maskgd-rgb-only"  # for cameras without depth: the whole-image detector as a pipeline
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 

@@ -19,7 +19,7 @@ from maskgd.evaluation.report import overlay_examples
 from maskgd.evaluation.scoring import angle_confusion, score_methods, scores_by_family, summarise, threshold_sweeps
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes, paired_difference
-from maskgd.pipeline import Pipeline, WholeView
+from maskgd.pipeline import Pipeline
 
 TESTS = ("image_wise", "object_wise")
 
@@ -166,7 +166,7 @@ def score_multi_object(pipeline: Pipeline, whole_image: nn.Module, scenes: Path,
     """The deployable ``pipeline`` on multi-object scenes, each object the target in turn, beside the
     whole-image detector (in a pipeline that whitens nothing, looking as ``pipeline`` does) not told
     the target and told it: its best detection, of its ``top_k``, centred on the named object."""
-    baseline = Pipeline(WholeView(), whole_image, pipeline.view, pipeline.angle_bins, turns=pipeline.turns)
+    baseline = Pipeline.whole_image(whole_image, pipeline.view, pipeline.angle_bins, pipeline.turns)
     scored = {
         "maskgd": target_successes(pipeline, scenes),
         "whole_image": target_successes(baseline, scenes),
