@@ -138,9 +138,6 @@ class Segmenter(nn.Module):
         mean, std = (*IMAGENET_MEAN, 0.0)[:channels], (*IMAGENET_STD, 1.0)[:channels]
         self.register_buffer("mean", torch.tensor(mean).view(1, channels, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(std).view(1, channels, 1, 1), persistent=False)
-        # Channels-last convolutions, as the detector's: oneDNN's faster layout on CPUs (a training step
-        # 28% faster in float32, 10% in bf16: docs/benchmarks.md) and what tensor cores want on a GPU.
-        self.to(memory_format=torch.channels_last)
 
     def forward_all(self, images: torch.Tensor) -> list[torch.Tensor]:
         """Logits ``(B, 1, H, W)`` of every head (one, or four with deep supervision)."""
@@ -153,7 +150,6 @@ class Segmenter(nn.Module):
         stride = 2 ** (LEVELS - 1)
         # Pad to a multiple of the encoder's stride; crop back afterwards.
         x = F.pad(x, (0, -width % stride, 0, -height % stride), mode="replicate")
-        x = x.contiguous(memory_format=torch.channels_last)
         nodes = self.decoder(self.encoder(x))[-len(self.heads) :]
         logits = [head(node)[..., :height, :width] for head, node in zip(self.heads, nodes, strict=True)]
         if (height, width) != tuple(size):
