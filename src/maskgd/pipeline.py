@@ -37,7 +37,7 @@ from maskgd.models.segmenter import Segmenter
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.prediction import DetectedObject, Prediction, ScoredGrasp
 from maskgd.segment import predict_masks, reads_height
-from maskgd.tracking import use_store
+from maskgd.tracking import PIPELINE_RGB_ONLY, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
@@ -200,7 +200,7 @@ class Pipeline:
         if depth is None and reads_height(self.segmenter):
             raise PipelineError(
                 "this segmenter reads height above the table: give the depth map too (a camera without depth: "
-                "models:/maskgd-rgb-only@champion)"
+                f"models:/{PIPELINE_RGB_ONLY}@champion)"
             )
         height, width = rgb.shape[:2]
         if isinstance(crop, int | np.integer) and crop > min(height, width):
