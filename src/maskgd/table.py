@@ -35,11 +35,16 @@ _QUADRIC = [k for k, (i, j) in enumerate(_POWERS) if i + j <= 2]
 _PLANE = [k for k, (i, j) in enumerate(_POWERS) if i + j <= 1]
 
 
-def _terms(cols: np.ndarray, rows: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """The cubic's ten terms at pixels ``(cols, rows)``, in coordinates scaled by the frame's width so
+def _coordinates(cols: np.ndarray, rows: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel columns and rows as the cubic's ``x`` and ``y``: centred, and scaled by the frame's width so
     that the coefficients are of one order."""
     height, width = shape
-    x, y = (cols - width / 2) / width, (rows - height / 2) / width
+    return (cols - width / 2) / width, (rows - height / 2) / width
+
+
+def _terms(cols: np.ndarray, rows: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The cubic's ten terms at pixels ``(cols, rows)``."""
+    x, y = _coordinates(cols, rows, shape)
     return np.stack([x**i * y**j for i, j in _POWERS], axis=-1)
 
 
@@ -71,8 +76,7 @@ class TableSurface:
         the column per power of the row, so the ten terms are never built per pixel (they cost a third
         of a Cornell frame's labelling)."""
         height, width = self.shape
-        x = (np.arange(width, dtype=np.float64) - width / 2) / width
-        y = (np.arange(height, dtype=np.float64) - height / 2) / width
+        x, y = _coordinates(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64), self.shape)
         surface = np.zeros(self.shape)
         for j in range(4):
             along_row = sum(c * x**i for c, (i, power) in zip(self.coefficients, _POWERS, strict=True) if power == j)
