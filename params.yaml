@@ -149,6 +149,7 @@ segment:
 train_grasp:
   model:
     depth: 18                     # ResNet depth: 18, 34, 50 or 101 (the paper's)
+    width: 0.75                   # the ResNet's channel multiplier; 1.0 (with pretrained: imagenet) is the paper's
     pretrained: none              # none, imagenet (torchvision's cache), or a path to a state dict
     angle_bins: 19
     image_size: 160               # the detector's input side in pixels (the view is resized to it; 160: as it is)

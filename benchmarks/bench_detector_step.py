@@ -10,6 +10,7 @@ the augment stage's size with grasp-sized boxes: a step's time does not depend o
 shows, only on how many proposals survive NMS, which is highest for an untrained network like this.
 
     python benchmarks/bench_detector_step.py --variant image_size=160,anchor_sizes=10/20/40 [--steps 20]
+        [--precision 32-true]
 """
 
 from __future__ import annotations
@@ -89,10 +90,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--variant", action="append", default=[], type=parse_variant)
     parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--precision", help="as trainer.precision (default: params.yaml's); 32-true: float32")
     args = parser.parse_args()
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     stage = params["train_grasp"]
-    precision = TrainerConfig(**params["trainer"]).on_this_machine().precision
+    trainer = params["trainer"] | ({"precision": args.precision} if args.precision else {})
+    precision = TrainerConfig(**trainer).on_this_machine().precision
     view = params["augment"]["size"]
     configurations = {"params.yaml": stage["model"]}
     for variant in args.variant:

@@ -14,6 +14,7 @@ train_segmenter.model.inputs: rgb      # the paper segments colour images; rgbh 
 train_segmenter.max_epochs: 20
 train_segmenter.num_workers: 8
 train_grasp.model.depth: 101
+train_grasp.model.width: 1.0
 train_grasp.model.pretrained: imagenet
 train_grasp.model.image_size: 600     # Chu upscales the view to 600 px
 train_grasp.model.anchor_sizes: [128, 256, 512]   # scales 8, 16, 32 of the stride 16

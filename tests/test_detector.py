@@ -4,9 +4,10 @@ import lightning as L
 import mlflow
 import pytest
 import torch
+from torchvision.models import resnet
 
 from maskgd.grasp import Grasp, angle_difference, as_array, to_detection_targets
-from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
+from maskgd.models.detector import RESNETS, DetectorConfig, ScaledResNet, build_detector, decode_detections
 from maskgd.tracking import GRASP, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspDataModule, GraspLitModule, GraspViews
 from maskgd.training.run import TrainerConfig, fit, make_logger
@@ -39,6 +40,26 @@ def test_every_depth_builds_and_detects(depth):
         (detection,) = model([torch.rand(3, 64, 64)])
     assert set(detection) == {"boxes", "labels", "scores"}
     assert len(detection["labels"]) > 0 and (detection["labels"] == 5).all()
+
+
+def test_a_full_width_resnet_is_torchvisions_and_a_narrow_one_scales_every_layer():
+    torch.manual_seed(0)
+    reference = resnet.resnet50().state_dict()
+    torch.manual_seed(0)
+    scaled = ScaledResNet(*RESNETS[50][:2], width=1.0).state_dict()
+    assert scaled.keys() == reference.keys()
+    assert all(torch.equal(scaled[name], reference[name]) for name in reference)
+    model = build_detector(DetectorConfig(depth=18, width=0.5, image_size=64)).eval()
+    convolutions = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convolutions[0].out_channels == 32  # the stem's 64, halved
+    assert model.backbone.out_channels == 128 and model.roi_heads.box_head.out_channels == 256
+    with torch.no_grad():
+        (detection,) = model([torch.rand(3, 64, 64)])
+    assert set(detection) == {"boxes", "labels", "scores"}
+    with pytest.raises(ValueError, match="width must be in"):
+        DetectorConfig(width=0.0)
+    with pytest.raises(ValueError, match="need width 1.0"):
+        DetectorConfig(width=0.5, pretrained="imagenet")
 
 
 def test_detection_targets_decode_back_to_the_grasps(prepared_root):

@@ -2,7 +2,8 @@
 
 After Chu et al., as Mask-GD uses it:
 
-* backbone: a ResNet (18/34/50/101) cut after ``layer3``, the shared stride-16 map;
+* backbone: a ResNet (18/34/50/101; ``width`` scales its channels) cut after ``layer3``, the
+  shared stride-16 map;
 * grasp proposal network: torchvision's RPN with 3 scales x 3 aspect ratios of anchors on that map;
 * RoIAlign (7x7) of the proposals, then ``layer4`` and average pooling as the box head;
 * predictor: ``bins + 1`` classes (angle bins and background) with class-specific box regression.
@@ -40,12 +41,33 @@ from maskgd.prediction import ScoredGrasp
 # How a proposal's class probabilities become detections (see CredibleGraspHeads).
 SCORINGS = ("angle_class", "proposal")
 
+# depth: torchvision's block and blocks per layer for that ResNet, and its ImageNet weights.
 RESNETS = {
-    18: (resnet.resnet18, ResNet18_Weights.IMAGENET1K_V1),
-    34: (resnet.resnet34, ResNet34_Weights.IMAGENET1K_V1),
-    50: (resnet.resnet50, ResNet50_Weights.IMAGENET1K_V2),
-    101: (resnet.resnet101, ResNet101_Weights.IMAGENET1K_V2),
+    18: (resnet.BasicBlock, [2, 2, 2, 2], ResNet18_Weights.IMAGENET1K_V1),
+    34: (resnet.BasicBlock, [3, 4, 6, 3], ResNet34_Weights.IMAGENET1K_V1),
+    50: (resnet.Bottleneck, [3, 4, 6, 3], ResNet50_Weights.IMAGENET1K_V2),
+    101: (resnet.Bottleneck, [3, 4, 23, 3], ResNet101_Weights.IMAGENET1K_V2),
 }
+
+
+class ScaledResNet(resnet.ResNet):
+    """torchvision's ResNet with the channels of the stem and of every layer scaled by ``width``
+    (at least 8 each); at ``width=1`` torchvision's own network, initialised draw for draw."""
+
+    def __init__(self, block: type[nn.Module], layers: list[int], width: float, **kwargs) -> None:
+        self.width = width  # read by _make_layer, which ResNet.__init__ calls
+        super().__init__(block, layers, **kwargs)
+
+    def _channels(self, planes: int) -> int:
+        return max(8, round(planes * self.width))
+
+    def _make_layer(self, block, planes, blocks, stride=1, dilate=False):
+        if planes == 64 and self.width != 1.0:
+            # layer1 comes first: the stem that feeds it is made again at its width.
+            self.inplanes = self._channels(64)
+            self.conv1 = nn.Conv2d(3, self.inplanes, kernel_size=7, stride=2, padding=3, bias=False)
+            self.bn1 = self._norm_layer(self.inplanes)
+        return super()._make_layer(block, self._channels(planes), blocks, stride, dilate)
 
 
 @dataclass(frozen=True)
@@ -57,10 +79,12 @@ class DetectorConfig:
     proposal network's NMS ranks (its CPU cost grows with their square); ``roi_sampling_ratio``:
     RoIAlign's samples per bin and axis. Both are torchvision's by default; on a CPU the NMS and
     RoIAlign's backward are single-threaded, and smaller values make a step cheaper
-    (``benchmarks/bench_detector_step.py``). ``scoring``: the credibility rule, one of
+    (``benchmarks/bench_detector_step.py``). ``width``: the ResNet's channel multiplier (a step's
+    convolutions cost about its square; only 1.0 takes ImageNet weights). ``scoring``: the credibility rule, one of
     :data:`SCORINGS` (:class:`CredibleGraspHeads`); the default is the paper's."""
 
     depth: int = 101
+    width: float = 1.0
     pretrained: str = "none"
     angle_bins: int = DEFAULT_ANGLE_BINS
     image_size: int = 600
@@ -81,6 +105,10 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.depth not in RESNETS:
             raise ValueError(f"depth must be one of {sorted(RESNETS)}, got {self.depth}")
+        if not 0 < self.width <= 1:
+            raise ValueError(f"width must be in (0, 1], got {self.width}")
+        if names_weights(self.pretrained) and self.width != 1.0:
+            raise ValueError("pretrained ResNet weights need width 1.0")
         if self.scoring not in SCORINGS:
             raise ValueError(f"scoring must be one of {SCORINGS}, got {self.scoring!r}")
         if len(self.anchor_sizes) != 3 or len(self.aspect_ratios) != 3:
@@ -147,7 +175,7 @@ class _Layer4Head(nn.Module):
     def __init__(self, net: resnet.ResNet) -> None:
         super().__init__()
         self.layer4 = net.layer4
-        self.out_channels = net.fc.in_features
+        self.out_channels = net.inplanes  # what the last layer built, layer4, puts out
 
     def forward(self, rois: torch.Tensor) -> torch.Tensor:
         return torch.flatten(F.adaptive_avg_pool2d(self.layer4(rois), 1), 1)
@@ -157,10 +185,11 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
     """The detector, with the pretrained weights ``config.pretrained`` names loaded when
     ``initial_weights`` (False when a checkpoint's trained weights are loaded next: they need the
     same network, not the download)."""
-    builder, imagenet = RESNETS[config.depth]
+    block, layers, imagenet = RESNETS[config.depth]
     state = load_weights(config.pretrained, imagenet) if initial_weights else None
     # Pretrained statistics are kept as they are (frozen batch norm), as torchvision's detectors do.
-    net = builder(weights=None, norm_layer=FrozenBatchNorm2d if names_weights(config.pretrained) else nn.BatchNorm2d)
+    norm_layer = FrozenBatchNorm2d if names_weights(config.pretrained) else nn.BatchNorm2d
+    net = ScaledResNet(block, layers, config.width, norm_layer=norm_layer)
     if state is not None:
         apply_weights(net, state, config.pretrained)
     backbone, box_head = _Backbone(net), _Layer4Head(net)
