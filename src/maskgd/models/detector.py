@@ -52,7 +52,8 @@ RESNETS = {
 
 class ScaledResNet(resnet.ResNet):
     """torchvision's ResNet with the channels of the stem and of every layer scaled by ``width``
-    (at least 8 each); at ``width=1`` torchvision's own network, initialised draw for draw."""
+    (at least 8 each); at ``width=1`` torchvision's own network, initialised draw for draw. Its
+    ImageNet classifier ``fc``, which the detector does not use, keeps torchvision's size."""
 
     def __init__(self, block: type[nn.Module], layers: list[int], width: float, **kwargs) -> None:
         self.width = width  # read by _make_layer, which ResNet.__init__ calls
@@ -80,8 +81,9 @@ class DetectorConfig:
     RoIAlign's samples per bin and axis. Both are torchvision's by default; on a CPU the NMS and
     RoIAlign's backward are single-threaded, and smaller values make a step cheaper
     (``benchmarks/bench_detector_step.py``). ``width``: the ResNet's channel multiplier (a step's
-    convolutions cost about its square; only 1.0 takes ImageNet weights). ``scoring``: the credibility rule, one of
-    :data:`SCORINGS` (:class:`CredibleGraspHeads`); the default is the paper's."""
+    convolutions cost about its square; only 1.0 takes ImageNet weights). ``scoring``: the
+    credibility rule, one of :data:`SCORINGS` (:class:`CredibleGraspHeads`); the default is the
+    paper's."""
 
     depth: int = 101
     width: float = 1.0
