@@ -122,14 +122,14 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     frame = (0, 0, deployed.view.size)  # the view itself: cut and resized to the same pixels
     views = read_part(part)[1]
     answers = [deployed.predict(v.image, v.depth, target="largest", crop=frame) for v in views]
-    top = [a.objects[0].grasps[0].grasp if a.objects and a.objects[0].grasps else None for a in answers]
+    top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["maskgd"] == round(top1_accuracy(top, truths).accuracy, 4)
     # The pipeline registered for cameras without depth is the whole-image row's detector: given no
     # depth map, it scores that row.
     colours_only = Pipeline.from_registry(f"models:/{PIPELINE_RGB_ONLY}@champion", project)
     answers = [colours_only.predict(v.image, None, crop=frame) for v in views]
     assert all(len(a.objects) == 1 for a in answers)  # the view is its one object: nothing whitened
-    top = [a.objects[0].grasps[0].grasp if a.objects[0].grasps else None for a in answers]
+    top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["whole_image"] == round(top1_accuracy(top, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0
     multi = metrics["multi_object"]
