@@ -56,6 +56,7 @@ datasets:
 
 download:
   on_corrupt: stop  # stop: any undecodable sample stops the stage; skip: list it in the manifest
+  workers: 2        # processes that decode every sample to check it
 
 mask_label:
   height_m: 0.005             # metres above the fitted table surface that count as object

@@ -22,6 +22,7 @@ def main() -> int:
             out_dir=Path("data/raw") / name,
             downloads_dir=Path("data/downloads"),
             on_corrupt=params["download"]["on_corrupt"],
+            workers=params["download"]["workers"],
         )
     except (DownloadError, DatasetError) as error:
         print(f"download: {error}", file=sys.stderr)

@@ -87,14 +87,15 @@ def test_bad_label_files_are_skipped_with_reasons(cornell_copy):
         read_cornell(cornell_copy, strict=True)
 
 
-def test_corrupt_image_names_the_file(cornell_copy):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_corrupt_image_names_the_file(cornell_copy, workers):
     image = cornell_copy / "01" / "pcd0104r.png"
     image.write_bytes(image.read_bytes()[:5000])
     dataset = read_cornell(cornell_copy)
     index = dataset.sample_ids.index("0104")
     with pytest.raises(DatasetError, match="pcd0104r.png.*corrupt or truncated"):
         dataset[index]
-    rejected = dataset.verify()
+    rejected = dataset.verify(workers)
     assert [s.path for s in rejected] == [image]
     assert "0104" not in dataset.sample_ids and len(dataset) == SMALL_SYNTHETIC.images - 1
 

@@ -49,6 +49,13 @@ def test_same_seed_same_bytes_for_any_worker_count(synthetic_root, tmp_path):
     assert digest(tmp_path / "other")["01/pcd0100r.png"] != digest(synthetic_root)["01/pcd0100r.png"]
 
 
+def test_multi_object_scenes_are_the_same_bytes_for_any_worker_count(tmp_path):
+    for workers in (1, 2):
+        config = replace(SMALL_SYNTHETIC, workers=workers)
+        generate_multi_object(tmp_path / f"{workers}", config, scenes=3, object_ids=range(4), objects_per_scene=(2, 4))
+    assert digest(tmp_path / "2") == digest(tmp_path / "1")
+
+
 def test_other_background_family_keeps_objects_poses_and_grasps(synthetic_root, tmp_path):
     generate(tmp_path / "stone", replace(SMALL_SYNTHETIC, backgrounds=("stone",)))
     plain, stone = read_cornell(synthetic_root), read_cornell(tmp_path / "stone")

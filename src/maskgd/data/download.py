@@ -187,12 +187,15 @@ def _write_grouping(work: Path, grouping_path: Path, origin: str) -> None:
     write_object_ids(work / "z.txt", {entry.sample_id: entry.object_id for entry in frames.entries})
 
 
-def fetch_dataset(source: DatasetSource, out_dir: Path, downloads_dir: Path, on_corrupt: str = "stop") -> dict:
+def fetch_dataset(
+    source: DatasetSource, out_dir: Path, downloads_dir: Path, on_corrupt: str = "stop", workers: int = 1
+) -> dict:
     """Build ``out_dir`` from ``source``, validate it with the reader and write
     ``<out_dir>.manifest.json``; returns the manifest.
 
     ``on_corrupt``: ``"stop"`` raises if any sample fails to decode (listing every bad file);
     ``"skip"`` keeps the files but records each bad sample, with the reason, in the manifest.
+    ``workers``: processes that decode the samples.
     """
     if on_corrupt not in ("stop", "skip"):
         raise ValueError(f"on_corrupt must be 'stop' or 'skip', got {on_corrupt!r}")
@@ -205,7 +208,7 @@ def fetch_dataset(source: DatasetSource, out_dir: Path, downloads_dir: Path, on_
         if source.objects:
             _write_grouping(work, Path(source.objects), origin)
         dataset = read_dataset(work, source.format)
-        rejected = dataset.verify()
+        rejected = dataset.verify(workers)
         dataset.skipped = [Skipped(s.path, s.reason.replace(str(work), origin)) for s in dataset.skipped]
         if rejected and on_corrupt == "stop":
             listing = "\n".join(f"  {s.reason}" for s in dataset.skipped[-len(rejected) :])

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from maskgd.grasp import Grasp
+from maskgd.parallel import process_pool
 
 
 class DatasetError(ValueError):
@@ -99,18 +100,16 @@ class GraspDataset(Sequence[Sample]):
                 return entry
         raise KeyError(f"no sample {sample_id!r} in {self.root}")
 
-    def verify(self) -> list[Skipped]:
-        """Decode every sample; move the ones that fail to ``skipped`` and return them."""
-        rejected: list[Skipped] = []
-        kept: list[SampleEntry] = []
-        for entry in self.entries:
-            try:
-                self.load(entry)
-            except DatasetError as error:
-                rejected.append(Skipped(entry.rgb_path, str(error)))
-            else:
-                kept.append(entry)
-        self.entries = kept
+    def verify(self, workers: int = 1) -> list[Skipped]:
+        """Decode every sample (in ``workers`` processes); move the ones that fail to ``skipped`` and
+        return them."""
+        if workers > 1:
+            with process_pool(workers) as pool:
+                errors = list(pool.map(_decode_error, [self.load] * len(self.entries), self.entries, chunksize=16))
+        else:
+            errors = [_decode_error(self.load, entry) for entry in self.entries]
+        rejected = [Skipped(entry.rgb_path, error) for entry, error in zip(self.entries, errors, strict=True) if error]
+        self.entries = [entry for entry, error in zip(self.entries, errors, strict=True) if error is None]
         self.skipped.extend(rejected)
         return rejected
 
@@ -128,3 +127,12 @@ class GraspDataset(Sequence[Sample]):
             "skipped": [{"path": str(s.path), "reason": s.reason} for s in self.skipped],
             "notes": list(self.notes),
         }
+
+
+def _decode_error(load: Callable[[SampleEntry], Sample], entry: SampleEntry) -> str | None:
+    """Why ``entry`` cannot be loaded, or None where it can."""
+    try:
+        load(entry)
+    except DatasetError as error:
+        return str(error)
+    return None

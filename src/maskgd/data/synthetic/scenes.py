@@ -17,7 +17,7 @@ Same seed, same bytes: every image draws from its own ``numpy`` generator seeded
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -260,13 +260,26 @@ def generate_multi_object(
     low, high = objects_per_scene
     if not 1 <= low <= high or high > len(object_ids):
         raise ValueError(f"objects_per_scene {objects_per_scene}: needs 1 <= low <= high <= {len(object_ids)} objects")
-    tables = make_tables(config)
-    _write_tables(out_dir, tables)
-    mapping, targets = [], 0
+    jobs = []
     for index in range(scenes):
         pick = stream(config, MULTI_OBJECT, index, 1)
         chosen = pick.choice(np.asarray(object_ids), int(pick.integers(low, high + 1)), replace=False)
-        scene = render_multi_object_scene(config, index, [int(i) for i in chosen], tables)
+        jobs.append((index, [int(i) for i in chosen]))
+    rows = _render_in_workers(_multi_object_chunk, out_dir, config, jobs)
+    (out_dir / "backgroundMapping.txt").write_text(
+        "".join(f"pcd{image_id:04d}r.png {_background_name(background_id)}\n" for image_id, background_id, _ in rows)
+    )
+    return {"scenes": scenes, "objects": sum(targets for _, _, targets in rows)}
+
+
+def _multi_object_chunk(
+    out_dir: Path, config: SyntheticConfig, tables: list[Table], jobs: list[tuple[int, list[int]]]
+) -> list[tuple[int, int, int]]:
+    """Render and write multi-object scenes ``(index, object_ids)``; per scene its image id, table and
+    number of objects kept."""
+    rows = []
+    for index, object_ids in jobs:
+        scene = render_multi_object_scene(config, index, object_ids, tables)
         grasps = [g for o in scene.objects for g in o.grasps]
         folder, stem = _write_frame(
             out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.instances > 0, grasps, []
@@ -275,10 +288,8 @@ def generate_multi_object(
         (folder / f"{stem}objects.json").write_text(
             json.dumps([{**asdict(o), "grasps": [_rounded(g) for g in o.grasps]} for o in scene.objects])
         )
-        mapping.append(f"{stem}r.png {_background_name(scene.background_id)}\n")
-        targets += len(scene.objects)
-    (out_dir / "backgroundMapping.txt").write_text("".join(mapping))
-    return {"scenes": scenes, "objects": targets}
+        rows.append((scene.image_id, scene.background_id, len(scene.objects)))
+    return rows
 
 
 def read_image_families(dataset_dir: Path) -> dict[str, str]:
@@ -350,14 +361,35 @@ def _write_tables(out_dir: Path, tables: list[Table]) -> None:
         write_rgb(out_dir / _background_name(background_id), table)
 
 
-def _generate_chunk(out_dir: Path, config: SyntheticConfig, indices: list[int]) -> list[tuple[int, int, int, int, int]]:
-    tables = make_tables(config)
+def _scene_chunk(
+    out_dir: Path, config: SyntheticConfig, tables: list[Table], indices: list[int]
+) -> list[tuple[int, int, int, int, int]]:
+    """Render and write scenes ``indices``; per scene its image id, object, table and label counts."""
     rows = []
     for index in indices:
         scene = render_scene(config, index, tables)
         _write_frame(out_dir, config, scene.image_id, scene.rgb, scene.depth, scene.mask, scene.grasps, scene.negatives)
         rows.append((scene.image_id, scene.object_id, scene.background_id, len(scene.grasps), len(scene.negatives)))
     return rows
+
+
+def _render_in_workers(render_chunk: Callable, out_dir: Path, config: SyntheticConfig, jobs: list) -> list[tuple]:
+    """Write the empty tables, then ``render_chunk(out_dir, config, tables, jobs)`` over
+    ``config.workers`` processes; the rows it returns, sorted. Every scene draws from its own streams,
+    so the bytes do not depend on the number of workers. The tables are made once here and sent to
+    the workers: making them costs each process seconds."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tables = make_tables(config)
+    _write_tables(out_dir, tables)
+    workers = max(1, min(config.workers, len(jobs)))
+    chunks = [jobs[start::workers] for start in range(workers)]
+    if workers == 1:
+        results = [render_chunk(out_dir, config, tables, chunk) for chunk in chunks]
+    else:
+        with process_pool(workers) as pool:
+            count = len(chunks)
+            results = list(pool.map(render_chunk, [out_dir] * count, [config] * count, [tables] * count, chunks))
+    return sorted(row for chunk in results for row in chunk)
 
 
 def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | None = None) -> dict:
@@ -372,17 +404,7 @@ def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | No
     scenes = sorted(indices) if indices is not None else list(range(config.images))
     if any(not 0 <= i < config.images for i in scenes):
         raise ValueError(f"scene indices must lie in 0..{config.images - 1}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _write_tables(out_dir, make_tables(config))
-
-    workers = max(1, min(config.workers, len(scenes)))
-    chunks = [scenes[start::workers] for start in range(workers)]
-    if workers == 1:
-        results = [_generate_chunk(out_dir, config, chunk) for chunk in chunks]
-    else:
-        with process_pool(workers) as pool:
-            results = list(pool.map(_generate_chunk, [out_dir] * len(chunks), [config] * len(chunks), chunks))
-    rows = sorted(row for chunk in results for row in chunk)
+    rows = _render_in_workers(_scene_chunk, out_dir, config, scenes)
 
     (out_dir / "backgroundMapping.txt").write_text(
         "".join(
