@@ -22,10 +22,13 @@ import numpy as np
 import torch
 from torchvision.ops import box_iou
 
-from maskgd.grasp import Grasp, angle_difference, as_array, corners_from_array
+from maskgd.grasp import Grasp, angle_difference, as_array
 
 MAX_ANGLE = 30.0
 MIN_JACCARD = 0.25
+
+# Columns of a grasp array in torchvision's ``cxcywhr`` order.
+_ROTATED_BOX = [0, 1, 3, 4, 2]
 
 
 def jaccard_matrix(predictions: Iterable[Grasp] | np.ndarray, truths: Iterable[Grasp] | np.ndarray) -> np.ndarray:
@@ -33,10 +36,12 @@ def jaccard_matrix(predictions: Iterable[Grasp] | np.ndarray, truths: Iterable[G
     a, b = as_array(predictions), as_array(truths)
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
-    # torchvision intersects the polygons exactly; corners keep our angle convention out of its way.
-    boxes_a = torch.from_numpy(corners_from_array(a).reshape(-1, 8))
-    boxes_b = torch.from_numpy(corners_from_array(b).reshape(-1, 8))
-    return box_iou(boxes_a, boxes_b, fmt="xyxyxyxy").numpy()
+    # torchvision intersects the polygons exactly. Its rotated boxes (centre, the width along the angle,
+    # the height, degrees counter-clockwise on screen) are a grasp's x, y, w, h, theta: passed as they
+    # are, not as corners it would convert back at several times the cost of the intersection.
+    boxes_a = torch.from_numpy(np.ascontiguousarray(a[:, _ROTATED_BOX]))
+    boxes_b = torch.from_numpy(np.ascontiguousarray(b[:, _ROTATED_BOX]))
+    return box_iou(boxes_a, boxes_b, fmt="cxcywhr").numpy()
 
 
 def jaccard(a: Grasp, b: Grasp) -> float:
