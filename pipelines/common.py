@@ -7,14 +7,8 @@ import os
 from pathlib import Path
 
 import yaml
-from threadpoolctl import threadpool_limits
 
 from maskgd.lineage import Parent, read_parent
-
-# numpy's BLAS (OpenBLAS) only ever sees tiny matrices in this project, the table fits' least squares,
-# where a second thread costs more than it gives: the height channel of the 789 training views took
-# 17.9 s with two threads and 13.8 s with one, to the same bytes. PyTorch's own BLAS is not OpenBLAS.
-threadpool_limits(1, user_api="blas")
 
 # The repository: where the MLflow store lives. `dvc exp run --temp` runs stages in a copy and
 # says where the repository is in DVC_ROOT.

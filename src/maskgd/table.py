@@ -18,10 +18,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from skimage.measure import ransac
+from threadpoolctl import ThreadpoolController
 
 # Grid points the surface is fitted on: about this many along the shorter side.
 _GRID = 60
 _SEED = 0
+# The fits run OpenBLAS on one thread. Its small least squares are slower on two (the height channel of
+# 789 training views: 17.9 against 13.8 s, the same bytes), and its threads, spinning after each call,
+# take the cores from PyTorch's: the whole pipeline, a height channel then two networks a view, ran
+# 7.2 images/s with two and 15.6 with one.
+_BLAS = ThreadpoolController()
 # Below this many valid grid points a cubic's ten coefficients are not worth fitting.
 _MIN_PIXELS = 50
 # A lower-order surface is preferred where it keeps this share of the cubic's inliers.
@@ -107,6 +113,11 @@ def fit_table(depth: np.ndarray, inlier_m: float = 0.005, trials: int = 300) -> 
     the whole frame, and a plane by RANSAC in a band six times as wide, grown to a quadric and then a
     cubic, which finds a table that a step (the floor beyond its edge) cuts, where a cubic sampled
     at random straddles the two."""
+    with _BLAS.limit(limits=1, user_api="blas"):
+        return _fit_table(depth, inlier_m, trials)
+
+
+def _fit_table(depth: np.ndarray, inlier_m: float, trials: int) -> TableSurface:
     shape = depth.shape
     step = max(1, min(shape) // _GRID)
     rows, cols = np.mgrid[0 : shape[0] : step, 0 : shape[1] : step]
