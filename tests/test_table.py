@@ -103,19 +103,23 @@ def test_table_height_where_the_floor_cuts_the_table():
     assert np.mean(np.abs(height[table]) > 0.004) < 0.01
 
 
+def blas_threads() -> list[int]:
+    return [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+
+
 def test_the_fit_runs_openblas_on_one_thread(monkeypatch):
     """On two threads OpenBLAS's spinning workers took the cores from PyTorch's, and the whole pipeline
     ran at half its speed: the fit holds numpy's BLAS to one thread, and lets it go afterwards."""
     threads = []
 
     def recording_ransac(*args, **kwargs):
-        threads.extend(info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas")
+        threads.extend(blas_threads())
         return ransac(*args, **kwargs)
 
     ransac = maskgd.table.ransac
     monkeypatch.setattr(maskgd.table, "ransac", recording_ransac)
     depth, _, _ = oblique_range_image(20.0, 0.05)
-    before = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+    before = blas_threads()
     fit_table(depth)
     assert threads and set(threads) == {1}
-    assert [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"] == before
+    assert blas_threads() == before

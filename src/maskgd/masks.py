@@ -32,7 +32,7 @@ import numpy as np
 from maskgd.data.images import write_mask
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, corners_from_array
-from maskgd.parallel import process_pool
+from maskgd.parallel import map_in_processes
 from maskgd.table import table_height
 
 MASK_POLICIES = ("auto", "shipped")
@@ -320,11 +320,7 @@ def label_dataset(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     arguments = [(dataset.load, entry, policy, config, confidence_threshold, out_dir) for entry in dataset.entries]
-    if workers > 1:
-        with process_pool(workers) as pool:
-            results = list(pool.map(_label_one, *zip(*arguments, strict=True), chunksize=8))
-    else:
-        results = [_label_one(*args) for args in arguments]
+    results = map_in_processes(_label_one, arguments, workers, chunksize=8)
     labels = [r for r in results if isinstance(r, SampleLabel)]
     skipped = {e.sample_id: r for e, r in zip(dataset.entries, results, strict=True) if isinstance(r, str)}
     return labels, skipped

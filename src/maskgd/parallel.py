@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 import cv2
@@ -24,3 +25,12 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
         workers, mp_context=multiprocessing.get_context("forkserver"), initializer=_one_thread_each
     )
+
+
+def map_in_processes(function: Callable, arguments: Sequence[tuple], workers: int, chunksize: int = 1) -> list:
+    """``function(*args)`` for each tuple of ``arguments``, in order: in a :func:`process_pool` of
+    ``workers`` where there is more than one, in this process otherwise."""
+    if workers <= 1:
+        return [function(*args) for args in arguments]
+    with process_pool(workers) as pool:
+        return list(pool.map(function, *zip(*arguments, strict=True), chunksize=chunksize))

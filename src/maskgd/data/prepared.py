@@ -19,7 +19,7 @@ from maskgd.augment import AugmentConfig, View, ViewConfig, augment, build_augme
 from maskgd.data.images import read_depth, read_mask, read_rgb, write_depth, write_mask, write_rgb
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, from_array
-from maskgd.parallel import process_pool
+from maskgd.parallel import map_in_processes
 
 INDEX = "index.json"
 VIEW = "view.json"
@@ -159,11 +159,7 @@ def prepare_part(
     entries = [entry for entry in dataset.entries if entry.sample_id in wanted]
     missing = sorted(wanted - {entry.sample_id for entry in entries})
     arguments = [(dataset.load, e, masks, view_config, copies, augment_config, seed, part_dir) for e in entries]
-    if workers > 1:
-        with process_pool(workers) as pool:
-            results = list(pool.map(_prepare_sample, *zip(*arguments, strict=True), chunksize=4))
-    else:
-        results = [_prepare_sample(*args) for args in arguments]
+    results = map_in_processes(_prepare_sample, arguments, workers, chunksize=4)
     records = [record for result in results if isinstance(result, list) for record in result]
     write_index(part_dir, records)
     skipped = {e.sample_id: r for e, r in zip(entries, results, strict=True) if isinstance(r, str)}

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from maskgd.grasp import Grasp
-from maskgd.parallel import process_pool
+from maskgd.parallel import map_in_processes
 
 
 class DatasetError(ValueError):
@@ -103,11 +103,7 @@ class GraspDataset(Sequence[Sample]):
     def verify(self, workers: int = 1) -> list[Skipped]:
         """Decode every sample (in ``workers`` processes); move the ones that fail to ``skipped`` and
         return them."""
-        if workers > 1:
-            with process_pool(workers) as pool:
-                errors = list(pool.map(_decode_error, [self.load] * len(self.entries), self.entries, chunksize=16))
-        else:
-            errors = [_decode_error(self.load, entry) for entry in self.entries]
+        errors = map_in_processes(_decode_error, [(self.load, entry) for entry in self.entries], workers, chunksize=16)
         rejected = [Skipped(entry.rgb_path, error) for entry, error in zip(self.entries, errors, strict=True) if error]
         self.entries = [entry for entry, error in zip(self.entries, errors, strict=True) if error is None]
         self.skipped.extend(rejected)

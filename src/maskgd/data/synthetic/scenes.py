@@ -42,7 +42,7 @@ from maskgd.data.synthetic.drawing import fill, place, smooth_noise
 from maskgd.data.synthetic.labels import find_grasps
 from maskgd.data.synthetic.objects import ObjectSpec, make_object, texture
 from maskgd.grasp import Grasp
-from maskgd.parallel import process_pool
+from maskgd.parallel import map_in_processes
 
 # The view a default 320-pixel centre crop sees: where distractors are put to be seen.
 _CROP_VIEW = (WIDTH / 2 - 160, HEIGHT / 2 - 160, WIDTH / 2 + 160, HEIGHT / 2 + 160)
@@ -382,14 +382,8 @@ def _render_in_workers(render_chunk: Callable, out_dir: Path, config: SyntheticC
     tables = make_tables(config)
     _write_tables(out_dir, tables)
     workers = max(1, min(config.workers, len(jobs)))
-    chunks = [jobs[start::workers] for start in range(workers)]
-    if workers == 1:
-        results = [render_chunk(out_dir, config, tables, chunk) for chunk in chunks]
-    else:
-        with process_pool(workers) as pool:
-            count = len(chunks)
-            results = list(pool.map(render_chunk, [out_dir] * count, [config] * count, [tables] * count, chunks))
-    return sorted(row for chunk in results for row in chunk)
+    chunks = [(out_dir, config, tables, jobs[start::workers]) for start in range(workers)]
+    return sorted(row for chunk in map_in_processes(render_chunk, chunks, workers) for row in chunk)
 
 
 def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | None = None) -> dict:
