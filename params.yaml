@@ -174,6 +174,10 @@ train_grasp:
     # angle class alone must beat the background, which none does where every angle grasps (a disc).
     scoring: proposal
   whiten_training_with: labels    # labels (labelled masks) or predicted (the segmenter's)
+  # Changes of look of each training view, before it is whitened (the background stays pure white),
+  # drawn anew each epoch: the keys of train_segmenter.appearance. All 0: none. The segmenter's values
+  # were measured for both detectors on validation data and not taken (docs/benchmarks.md).
+  appearance: {hue: 0, saturation: 0, brightness: 0, contrast: 0, gamma: 0, blur: 0, noise: 0, jpeg: 0, grey: 0}
   # Fine-tuning, per detector: as train_segmenter.init_from (models:/maskgd-grasp@champion,
   # models:/maskgd-grasp-whole-image/2, a checkpoint); the backbone frozen for the first N epochs.
   init_from:

@@ -24,6 +24,15 @@ from maskgd.training.segmentation import SegmenterLitModule
 from common import REPO, context
 
 
+def describe(s: SegmenterConfig, d: DetectorConfig, view: int) -> str:
+    """The trained models' sizes, as their checkpoints say."""
+    inputs = " reading height" if s.inputs == "rgbh" else ""
+    return (
+        f"{view} px view, {s.encoder.upper()}x{s.width:g} U-Net++ @{s.input_size or view}{inputs}, "
+        f"ResNet-{d.depth}x{d.width:g} @{d.image_size}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--root", type=Path, default=REPO, help="the checkout whose models/ and data/ to use")
@@ -34,7 +43,8 @@ def main() -> None:
     # The default segmenter reads height above the table: its time includes making it from depth.
     images, depths = [v.image for v in views], [v.depth for v in views]
     segmenter = load_trained(SegmenterLitModule, root / "models/segmenter").model
-    detector = load_trained(GraspLitModule, root / "models/grasp").model
+    grasp = load_trained(GraspLitModule, root / "models/grasp")
+    detector = grasp.model
     default = measure_latency(segmenter, detector, images, depths)
     paper_segmenter = Segmenter(SegmenterConfig(encoder="vgg16", width=1.0, decoder_channels=(32, 64, 128, 256)))
     paper_detector = build_detector(DetectorConfig(depth=101, image_size=600, anchor_sizes=(128, 256, 512)))
@@ -47,7 +57,7 @@ def main() -> None:
             "fps": round(latency.fps, 2),
         }
         for profile, latency in (
-            ("default (160 px view, VGG16x0.25 @96 reading height, ResNet-18 @256)", default),
+            (f"default ({describe(segmenter.config, grasp.config, images[0].shape[0])})", default),
             ("paper (227 px view, VGG16 U-Net++, ResNet-101 @600)", paper),
         )
     }

@@ -6,20 +6,25 @@ LightningModule) with ``-S`` overrides of ``train_segmenter``; prints its mask I
 views. ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it (on views whitened
 with their labelled masks, Lightning's validation on the segmenter's), with ``-S`` overrides of
 ``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy on the
-validation views whitened with their true masks, per shape too. ``--with-test`` adds what a choice
+validation views whitened with their true masks, per shape too; ``--variant whole_image`` trains and
+scores the whole-image detector instead, on the views as they are. ``--with-test`` adds what a choice
 must not read (the project's reported figures): the test views (the segmenter's per table family), the
 held-out family's views and, for the segmenter, each set of real frames of ``evaluate.real_frames``
 (there also the masks' share of the view, all a set without true masks gives). ``--augment
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
 changed (the project's other data is linked, not copied). ``--world DIR`` (``grasp``) scores the detector
 on a world of another seed too (``benchmarks/bench_turns.py`` makes one): 408 views of objects that
-are neither training nor test objects, where a choice may look. Both score the weights of the last epoch
+are neither training nor test objects, where a choice may look; ``--real-validation`` (``grasp``) on the
+validation objects' frames of each set of ``evaluate.real_frames`` with a grouping file (the frames kept
+apart from the reported ones), whitened by the project's segmenter, each frame's hit listed so that two
+runs can be paired, the heuristic on the same masks beside it. Both score the weights of the last epoch
 (the stages keep the best validation epoch: the same one when validation rises to the end) in
 float32, and log nothing to MLflow.
 
     python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S max_epochs=4 --world /tmp/world1
+    python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S appearance.hue=40 --real-validation
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
@@ -54,7 +59,7 @@ from maskgd.evaluation import (
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
 from maskgd.training.grasping import GraspDataModule, GraspLitModule
-from maskgd.training.run import TrainerConfig
+from maskgd.training.run import TrainerConfig, load_trained
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
 from common import REPO, clone_env, context, right_by_shape
@@ -146,39 +151,87 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path, 
     return figures
 
 
+# Per detector: the views it trains and validates on (as the train_grasp stage's variants), the row
+# that scores it on views with true masks, and the row on real frames.
+VARIANTS = {
+    "maskgd": (None, "predicted", "maskgd_gt_mask", "maskgd"),
+    "whole_image": ("none", "none", "whole_image", "whole_image"),
+}
+
+
 def grasp_figures(
-    params: dict, stage: dict, prepared: Path, segmented: Path, world: Path | None, with_test: bool
+    project: Path,
+    params: dict,
+    stage: dict,
+    variant: str,
+    prepared: Path,
+    segmented: Path,
+    world: Path | None,
+    with_test: bool,
+    real_validation: bool,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
-    data = GraspDataModule(prepared, segmented, stage["whiten_training_with"], "predicted", bins, stage["batch_size"])
+    train_whitening, val_whitening, views_row, real_row = VARIANTS[variant]
+    appearance = AppearanceConfig(**stage.get("appearance", {}))
+    data = GraspDataModule(
+        prepared, segmented, train_whitening or stage["whiten_training_with"], val_whitening, bins,
+        stage["batch_size"], appearance=appearance, seed=stage["seed"],
+    )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     began = time.perf_counter()
     trainer(stage["max_epochs"], params["trainer"]).fit(module, data)
     seconds = time.perf_counter() - began
     detector = module.model.float().eval()
     figures: dict = {"fit_seconds": round(seconds, 1)}
-    figures |= true_mask_accuracy(detector, params, prepared, ("val", *TEST_PARTS) if with_test else ("val",), bins)
+    methods = Methods(bins, **{views_row.removesuffix("_gt_mask"): detector})
+    parts = ("val", *TEST_PARTS) if with_test else ("val",)
+    figures |= views_accuracy(methods, views_row, params, prepared, parts)
     if world is not None:
         world_params = yaml.safe_load((world / "params.yaml").read_text())
-        figures["world"] = true_mask_accuracy(
-            detector, world_params, world / "data/prepared" / world_params["dataset"], WORLD_PARTS, bins
-        )
+        world_prepared = world / "data/prepared" / world_params["dataset"]
+        figures["world"] = views_accuracy(methods, views_row, world_params, world_prepared, WORLD_PARTS)
         right = sum(int(f["right"]) for f in figures["world"].values())
         views = sum(f["views"] for f in figures["world"].values())
         figures["world"]["all"] = {"accuracy": round(right / views, 4), "views": views}
+    if real_validation:
+        figures["real_validation"] = real_validation_hits(methods, real_row, project, params, prepared)
     return figures
 
 
-def true_mask_accuracy(detector, params: dict, prepared: Path, parts, bins: int) -> dict:
-    """Top-1 accuracy on each part's views whitened with their true masks, per shape too."""
+def real_validation_hits(methods: Methods, row: str, project: Path, params: dict, prepared: Path) -> dict:
+    """Row ``row``'s hits (Mask-GD: the project's segmenter and this detector, one look, no opening
+    check; or the whole-image detector) and the heuristic's on the segmenter's masks, on the validation
+    objects' frames of each real set with a grouping file, frame by frame."""
+    segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
+    evaluate = params["evaluate"]
+    methods = replace(methods, heuristic=evaluate["heuristic"])
+    figures = {}
+    for frames in real_frame_sets(evaluate["real_frames"], project):
+        if frames.objects is None:
+            continue
+        data = load_real_frames(replace(frames, role="validation"), read_view_config(prepared), segmenter)
+        hits = {name: image_successes(methods.predict(name, data), data["truths"]) for name in (row, "heuristic")}
+        figures[frames.name] = {
+            **{name: int(np.sum(h)) for name, h in hits.items()},
+            "frames": len(data["truths"]),
+            "per_frame": [
+                [frame, obj, bool(hit)]
+                for frame, obj, hit in zip(data["sample_ids"], data["object_ids"], hits[row], strict=True)
+            ],
+        }
+    return figures
+
+
+def views_accuracy(methods: Methods, row: str, params: dict, prepared: Path, parts) -> dict:
+    """Row ``row``'s top-1 accuracy on each part's views (Mask-GD's: whitened with their true masks),
+    per shape too."""
     config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
     figures = {}
-    methods = Methods(bins, maskgd=detector)
     for part in parts:
         records, views = read_part(prepared / part)
         data = view_part(views)
-        successes = image_successes(methods.predict("maskgd_gt_mask", data), data["truths"])
+        successes = image_successes(methods.predict(row, data), data["truths"])
         shapes = [make_object(config, int(r.object_id)).shape for r in records]
         figures[part] = {
             "accuracy": round(float(np.mean(successes)), 4),
@@ -199,6 +252,12 @@ def main() -> None:
         "--world", type=Path, help="grasp: also score on this world's views (a bench_turns.py world of another seed)"
     )
     parser.add_argument(
+        "--variant", choices=sorted(VARIANTS), default="maskgd", help="grasp: which detector (the stage's variants)"
+    )
+    parser.add_argument(
+        "--real-validation", action="store_true", help="grasp: also score the real sets' validation objects' frames"
+    )
+    parser.add_argument(
         "--with-test", action="store_true", help="also score the test views and the real frames (reported figures)"
     )
     args = parser.parse_args()
@@ -214,8 +273,13 @@ def main() -> None:
         if args.stage == "segmenter":
             figures = segmenter_figures(project, params, stage, prepared, args.with_test)
         else:
-            figures = grasp_figures(params, stage, prepared, segmented, args.world, args.with_test)
+            figures = grasp_figures(
+                project, params, stage, args.variant, prepared, segmented, args.world, args.with_test,
+                args.real_validation,
+            )  # fmt: skip
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
+    if args.stage == "grasp":
+        header["variant"] = args.variant
     changed = {key: changes, "augment.augmentation": augmentation}
     print(json.dumps(header | {"changed": changed, "figures": figures}, indent=1))
 

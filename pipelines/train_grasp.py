@@ -18,6 +18,7 @@ from pathlib import Path
 
 import lightning as L
 
+from maskgd.augment import AppearanceConfig
 from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
@@ -49,8 +50,9 @@ def main() -> None:
     data_paths = [str(prepared)] + ([str(segmented)] if variant == "maskgd" else [])
     bins = stage["model"]["angle_bins"]
     datamodule = GraspDataModule(
-        prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"], stage["num_workers"]
-    )
+        prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"], stage["num_workers"],
+        AppearanceConfig(**stage["appearance"]), stage["seed"],
+    )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     parent = start_from_parent(checkpoints.name, module.model)
     lineage = parent.tags() if parent else {}

@@ -2,12 +2,17 @@ from pathlib import Path
 
 import lightning as L
 import mlflow
+import numpy as np
 import pytest
 import torch
 from torchvision.models import resnet
 
+from maskgd.augment import AppearanceConfig
+from maskgd.data.images import read_mask, read_rgb
 from maskgd.grasp import Grasp, angle_difference, as_array, to_detection_targets
 from maskgd.models.detector import RESNETS, DetectorConfig, ScaledResNet, build_detector, decode_detections
+from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.segment import segment_part
 from maskgd.tracking import GRASP, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspDataModule, GraspLitModule, GraspViews
 from maskgd.training.run import TrainerConfig, fit, make_logger
@@ -115,6 +120,32 @@ def test_whitening_modes(prepared_root):
     assert (white.images == 255).float().mean() > (plain.images == 255).float().mean() + 0.5
     with pytest.raises(ValueError, match="segment stage"):
         GraspViews(prepared_root / "val", None, "predicted", 19)
+
+
+def test_predicted_whitening_is_the_segment_stages_whitened_view(prepared_root, tmp_path):
+    torch.manual_seed(0)
+    segmenter = Segmenter(SegmenterConfig(encoder="vgg11", width=0.25, decoder_channels=(8, 8, 16, 16), inputs="rgbh"))
+    segment_part(segmenter, prepared_root / "val", tmp_path / "val")
+    views = GraspViews(prepared_root / "val", tmp_path / "val", "predicted", 19)
+    written = np.stack([read_rgb(tmp_path / "val" / "images" / f"{r.key}.png") for r in views.records])
+    assert np.array_equal(views.images.permute(0, 2, 3, 1).numpy(), written)
+
+
+def test_appearance_changes_the_object_not_the_white_background_nor_the_grasps(prepared_root):
+    appearance = AppearanceConfig(hue=40, saturation=0.3, brightness=0.3, contrast=0.3, gamma=0.3, noise=0.5)
+    plain = GraspViews(prepared_root / "train", None, "labels", 19)
+    changed = GraspViews(prepared_root / "train", None, "labels", 19, appearance, seed=3)
+    image, target, _ = changed[1]
+    off_object = ~read_mask(prepared_root / "train" / "masks" / f"{changed.records[1].key}.png")
+    assert (image[:, torch.from_numpy(off_object)] == 1.0).all()  # whitened after the change, as at test time
+    assert not torch.equal(image, plain[1][0])
+    torch.testing.assert_close(target, plain[1][1])
+    assert torch.equal(GraspViews(prepared_root / "train", None, "labels", 19, appearance, seed=3)[1][0], image)
+    changed.appearance.epoch = 1
+    assert not torch.equal(changed[1][0], image)  # drawn anew each epoch
+    whole, as_it_is = (GraspViews(prepared_root / "train", None, "none", 19, a, seed=3) for a in (appearance, None))
+    background = torch.from_numpy(off_object)
+    assert not torch.equal(whole[1][0][:, background], as_it_is[1][0][:, background])  # the table changes too
 
 
 def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root, tmp_path):

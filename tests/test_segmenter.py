@@ -99,7 +99,7 @@ def test_appearance_changes_are_seeded_per_view_and_epoch_and_leave_masks_and_he
     torch.testing.assert_close(image[3], plain[1][0][3])  # the height channel is not an appearance
     assert torch.equal(mask, plain[1][1])
     assert torch.equal(again[1][0], image)  # the same view, epoch and seed: the same change
-    changed.epoch = 1
+    changed.appearance.epoch = 1
     assert not torch.equal(changed[1][0], image)
 
 

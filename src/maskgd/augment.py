@@ -1,5 +1,5 @@
 """Training views: the fixed crop and resize every image gets, the random augmentation that only
-training images get, the RGB or RGD input, and the appearance changes the segmenter trains under.
+training images get, the RGB or RGD input, and the appearance changes both models train under.
 
 The crop is a centre crop of the frame, a fixed geometry: it never looks at the labels, so test
 images are placed exactly as a robot's camera images would be. Augmentation (albumentations) moves
@@ -10,6 +10,7 @@ the moved corners.
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 
 import albumentations as A
@@ -67,8 +68,8 @@ class AugmentConfig:
 
 @dataclass(frozen=True)
 class AppearanceConfig:
-    """Random changes of how a view looks, not of what is in it (masks stay as they are), for the
-    segmenter's training views: hue shift (degrees, either way), saturation and brightness / contrast
+    """Random changes of how a view looks, not of what is in it (masks and grasps stay as they are),
+    for the models' training views: hue shift (degrees, either way), saturation and brightness / contrast
     (fractions, either way), gamma (a fraction around 1), and the chances of a blur, sensor noise,
     JPEG compression and a grey image. All zeros: no change."""
 
@@ -97,6 +98,27 @@ def build_appearance_augmenter(config: AppearanceConfig) -> A.Compose:
             A.ToGray(p=config.grey),
         ]
     )
+
+
+class AppearanceChanges:
+    """``config``'s changes of look, drawn for each view anew each epoch: the change of view ``index``
+    is seeded by ``(seed, epoch, index)``, so it depends on neither the order, the loader's workers
+    nor a resumed run (the training module sets ``epoch``). All zeros: views pass unchanged."""
+
+    def __init__(self, config: AppearanceConfig | None, seed: int = 0) -> None:
+        changes = config is not None and config != AppearanceConfig()
+        self.augmenter = build_appearance_augmenter(config) if changes else None
+        self.seed, self.epoch = seed, 0
+
+    def __bool__(self) -> bool:
+        return self.augmenter is not None
+
+    def __call__(self, image: np.ndarray, index: int) -> np.ndarray:
+        """The uint8 HWC ``image`` of view ``index`` as this epoch changes it."""
+        if self.augmenter is None:
+            return image
+        self.augmenter.set_random_seed(zlib.crc32(f"{self.seed}:{self.epoch}:{index}".encode()))
+        return self.augmenter(image=np.ascontiguousarray(image))["image"]
 
 
 def to_rgd(rgb: np.ndarray, depth: np.ndarray, depth_range_m: tuple[float, float]) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Stage 2's training: the grasp DataModule and the detector LightningModule.
 
-What the detector sees is chosen by ``whiten``: ``labels`` (views whitened with their labelled
+What the detector sees is chosen by ``whitening``: ``labels`` (views whitened with their labelled
 masks), ``predicted`` (whitened by the trained segmenter, what Mask-GD sees at test time) or
 ``none`` (the original image: the whole-image baseline).
 """
@@ -15,36 +15,51 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from maskgd.augment import AppearanceChanges, AppearanceConfig
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.grasp import Grasp, as_array, to_detection_targets
-from maskgd.masks import whiten
+from maskgd.masks import target_mask, whiten
 from maskgd.metrics import image_successes
 from maskgd.models.detector import DetectorConfig, build_detector, top1
 from maskgd.overlays import draw_grasps
-from maskgd.training.run import adamw, log_epoch_overlay, to_uint8_image
+from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
 
 WHITENING = ("labels", "predicted", "none")
 
 
 class GraspViews(Dataset):
-    """A part's views as detector inputs (0-1 float tensors) and targets (angle labels, boxes)."""
+    """A part's views as detector inputs (0-1 float tensors) and targets (angle labels, boxes).
 
-    def __init__(self, prepared_part: Path, segmented_part: Path | None, whitening: str, bins: int) -> None:
+    ``images`` holds the views as the detector sees them: whitened by ``whitening``'s mask (the
+    labelled one, or the segment stage's as Mask-GD whitens at test time), or as they are. With
+    ``appearance`` (training views), each view is changed in look as it is read, before it is
+    whitened, so that what lies off the object stays pure white as the segmenter leaves it."""
+
+    def __init__(
+        self,
+        prepared_part: Path,
+        segmented_part: Path | None,
+        whitening: str,
+        bins: int,
+        appearance: AppearanceConfig | None = None,
+        seed: int = 0,
+    ) -> None:
         if whitening not in WHITENING:
             raise ValueError(f"whitening must be one of {WHITENING}, got {whitening!r}")
         if whitening == "predicted" and segmented_part is None:
             raise ValueError("predicted whitening needs the segment stage's output")
         self.records = read_index(prepared_part)
-        images = []
-        for record in self.records:
-            if whitening == "predicted":
-                image = read_rgb(segmented_part / "images" / f"{record.key}.png")
-            else:
-                image = read_rgb(prepared_part / "images" / f"{record.key}.png")
-                if whitening == "labels":
-                    image = whiten(image, read_mask(prepared_part / "masks" / f"{record.key}.png"))
-            images.append(image)
+        sources = [read_rgb(prepared_part / "images" / f"{record.key}.png") for record in self.records]
+        if whitening == "labels":
+            keeps = [read_mask(prepared_part / "masks" / f"{record.key}.png") for record in self.records]
+        elif whitening == "predicted":  # the object the segment stage whitened: its mask's largest
+            keeps = [target_mask(read_mask(segmented_part / "masks" / f"{r.key}.png")) for r in self.records]
+        else:
+            keeps = [None] * len(sources)
+        self.appearance = AppearanceChanges(appearance, seed)
+        self.sources, self.keeps = (sources, keeps) if self.appearance else (None, None)
+        images = [image if keep is None else whiten(image, keep) for image, keep in zip(sources, keeps, strict=True)]
         self.images = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).contiguous()
         self.grasps = [record.grasp_list for record in self.records]
         self.bins = bins
@@ -55,7 +70,11 @@ class GraspViews(Dataset):
     def __getitem__(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor], int]:
         labels, boxes = to_detection_targets(as_array(self.grasps[index]), self.bins)
         target = {"boxes": torch.from_numpy(boxes).float(), "labels": torch.from_numpy(labels)}
-        return self.images[index].float() / 255.0, target, index
+        image = self.images[index]
+        if self.appearance:
+            changed, keep = self.appearance(self.sources[index], index), self.keeps[index]
+            image = torch.from_numpy(changed if keep is None else whiten(changed, keep)).permute(2, 0, 1)
+        return image.float() / 255.0, target, index
 
 
 def collate(batch):
@@ -73,18 +92,21 @@ class GraspDataModule(L.LightningDataModule):
         bins: int,
         batch_size: int = 4,
         num_workers: int = 0,
+        appearance: AppearanceConfig | None = None,
+        seed: int = 0,
     ) -> None:
         super().__init__()
         self.prepared_dir, self.segmented_dir = Path(prepared_dir), segmented_dir and Path(segmented_dir)
         self.train_whitening, self.val_whitening = train_whitening, val_whitening
         self.bins, self.batch_size, self.num_workers = bins, batch_size, num_workers
+        self.appearance, self.seed = appearance, seed
 
-    def _part(self, name: str, whitening: str) -> GraspViews:
+    def _part(self, name: str, whitening: str, appearance: AppearanceConfig | None = None) -> GraspViews:
         segmented = self.segmented_dir / name if self.segmented_dir is not None else None
-        return GraspViews(self.prepared_dir / name, segmented, whitening, self.bins)
+        return GraspViews(self.prepared_dir / name, segmented, whitening, self.bins, appearance, self.seed)
 
     def setup(self, stage: str | None = None) -> None:
-        self.train_set = self._part("train", self.train_whitening)
+        self.train_set = self._part("train", self.train_whitening, self.appearance)
         self.val_set = self._part("val", self.val_whitening)
 
     def train_dataloader(self) -> DataLoader:
@@ -142,6 +164,9 @@ class GraspLitModule(L.LightningModule):
 
     def forward(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
         return self.model(images)
+
+    def on_train_epoch_start(self) -> None:
+        set_appearance_epoch(self)
 
     def training_step(self, batch, batch_index: int) -> torch.Tensor:
         images, targets, _ = batch

@@ -154,6 +154,14 @@ def log_epoch_overlay(module: L.LightningModule, render: Callable[[], np.ndarray
     logger.experiment.log_image(logger.run_id, render(), artifact_file=f"overlays/epoch_{module.current_epoch:03d}.png")
 
 
+def set_appearance_epoch(module: L.LightningModule) -> None:
+    """At a training epoch's start: the training views' appearance changes are drawn for this epoch,
+    so a resumed run draws what an unbroken one would (:class:`~maskgd.augment.AppearanceChanges`)."""
+    train_set = getattr(getattr(module.trainer, "datamodule", None), "train_set", None)
+    if train_set is not None:
+        train_set.appearance.epoch = module.current_epoch
+
+
 def adamw(parameters, lr: float, weight_decay: float) -> torch.optim.AdamW:
     """AdamW as both trainings use it: fused (one multi-threaded kernel per tensor, on a CPU too),
     2.4x faster a step than PyTorch's default per-tensor loop for the detector here

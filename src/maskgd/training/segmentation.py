@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import zlib
 from pathlib import Path
 
 import lightning as L
@@ -11,21 +10,20 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
-from maskgd.augment import AppearanceConfig, build_appearance_augmenter
+from maskgd.augment import AppearanceChanges, AppearanceConfig
 from maskgd.data.prepared import read_index, read_view
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
 from maskgd.segment import height_channel
-from maskgd.training.run import adamw, log_epoch_overlay, to_uint8_image
+from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
 
 
 class MaskDataset(Dataset):
     """A prepared part's images and masks, decoded once and held in memory (they are small views).
 
-    With ``appearance``, every image is changed in look (not in geometry) as it is read; the change
-    is seeded by ``(seed, epoch, index)``, so it does not depend on the order, the workers or a
-    resumed run (the module sets the epoch). ``inputs="rgbh"`` adds the height channel, computed
-    once from each view's depth.
+    With ``appearance``, every image is changed in look (not in geometry) as it is read
+    (:class:`~maskgd.augment.AppearanceChanges`, its epoch set by the module). ``inputs="rgbh"`` adds
+    the height channel, computed once from each view's depth.
     """
 
     def __init__(
@@ -42,19 +40,15 @@ class MaskDataset(Dataset):
             if missing:
                 raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for rgbh input")
             self.heights = torch.from_numpy(np.stack([height_channel(v.depth) for v in views]))[:, None]
-        changes = appearance is not None and appearance != AppearanceConfig()
-        self.augmenter = build_appearance_augmenter(appearance) if changes else None
-        self.seed, self.epoch = seed, 0
+        self.appearance = AppearanceChanges(appearance, seed)
 
     def __len__(self) -> int:
         return len(self.images)
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
         image = self.images[index]
-        if self.augmenter is not None:
-            self.augmenter.set_random_seed(zlib.crc32(f"{self.seed}:{self.epoch}:{index}".encode()))
-            changed = self.augmenter(image=np.ascontiguousarray(image.permute(1, 2, 0).numpy()))["image"]
-            image = torch.from_numpy(changed).permute(2, 0, 1)
+        if self.appearance:
+            image = torch.from_numpy(self.appearance(image.permute(1, 2, 0).numpy(), index)).permute(2, 0, 1)
         image = image.float() / 255.0
         if self.heights is not None:
             image = torch.cat([image, self.heights[index]])
@@ -139,10 +133,7 @@ class SegmenterLitModule(L.LightningModule):
         return torch.stack(losses).mean()
 
     def on_train_epoch_start(self) -> None:
-        # The appearance changes are seeded per epoch: a resumed run draws what an unbroken one would.
-        datamodule = getattr(self.trainer, "datamodule", None)
-        if datamodule is not None and hasattr(datamodule, "train_set"):
-            datamodule.train_set.epoch = self.current_epoch
+        set_appearance_epoch(self)
 
     def training_step(self, batch, batch_index: int) -> torch.Tensor:
         images, masks = batch
