@@ -30,7 +30,7 @@ from maskgd.data import read_dataset
 from maskgd.data.synthetic import SyntheticConfig, generate
 from maskgd.metrics import rectangle_match
 from maskgd.pipeline import load_pipeline
-from maskgd.serving import encode_image
+from maskgd.serving import encode_depth, encode_image
 from maskgd.tracking import tracking_uri
 
 from common import REPO, context
@@ -52,7 +52,7 @@ def frames(args: argparse.Namespace, scratch: Path):
             yield dataset.load(entry)
 
 
-def serve_latency(rgb: np.ndarray, requests: int, root: Path) -> float:
+def serve_latency(rgb: np.ndarray, depth: np.ndarray | None, requests: int, root: Path) -> float:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -62,7 +62,10 @@ def serve_latency(rgb: np.ndarray, requests: int, root: Path) -> float:
          "local", "--host", "127.0.0.1", "--port", str(port)],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
-    body = json.dumps({"dataframe_records": [{"image": encode_image(rgb), "target": "largest"}]}).encode()
+    row = {"image": encode_image(rgb), "target": "largest"}
+    if depth is not None:
+        row["depth"] = encode_depth(depth)
+    body = json.dumps({"dataframe_records": [row]}).encode()
     request = urllib.request.Request(
         f"http://127.0.0.1:{port}/invocations", data=body, headers={"Content-Type": "application/json"}
     )
@@ -73,7 +76,9 @@ def serve_latency(rgb: np.ndarray, requests: int, root: Path) -> float:
                 break
             except OSError:
                 time.sleep(0.5)
-        urllib.request.urlopen(request, timeout=60).read()  # warm-up
+        (answer,) = json.loads(urllib.request.urlopen(request, timeout=60).read())["predictions"]  # warm-up
+        if "error" in answer:  # an error answers fast: it must not be timed as a prediction
+            raise SystemExit(f"the served model answered an error: {answer['error']}")
         start = time.perf_counter()
         for _ in range(requests):
             urllib.request.urlopen(request, timeout=60).read()
@@ -100,7 +105,7 @@ def main() -> None:
         for number, sample in enumerate(frames(args, Path(scratch))):
             if number == 0:
                 pipeline.predict(sample.rgb, sample.depth)  # warm-up
-                first = sample.rgb
+                first, first_depth = sample.rgb, sample.depth
             start = time.perf_counter()
             best = pipeline.predict(sample.rgb, sample.depth, target="largest").best
             seconds.append(time.perf_counter() - start)
@@ -113,7 +118,7 @@ def main() -> None:
         "predict_fps": round(1 / float(np.mean(seconds)), 2),
     }
     if args.serve:
-        results["http_request_ms"] = round(serve_latency(first, 20, args.root), 1)
+        results["http_request_ms"] = round(serve_latency(first, first_depth, 20, args.root), 1)
     source = str(args.dataset) if args.dataset else f"fresh synthetic seed {args.seed}"
     print(json.dumps({"benchmark": "maskgd predict on unseen frames", **context(), "model": args.model,
                       "data": source, "results": results}, indent=2))  # fmt: skip

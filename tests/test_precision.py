@@ -25,6 +25,17 @@ def test_auto_picks_bf16_only_on_a_cpu_that_runs_it_natively(monkeypatch, avx512
     assert TrainerConfig(precision="auto").on_this_machine() == TrainerConfig(precision=picked)
 
 
+@pytest.mark.parametrize(("variable", "cap", "native"), [
+    ("ONEDNN_MAX_CPU_ISA", "AVX2", False), ("DNNL_MAX_CPU_ISA", "avx512_core", False),
+    ("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_BF16", True), ("ONEDNN_MAX_CPU_ISA", "ALL", True),
+])  # fmt: skip
+def test_onednn_capped_below_bf16_counts_as_without_native_bf16(monkeypatch, variable, cap, native):
+    cpu_with(monkeypatch, avx512_bf16=True, amx=False)
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    monkeypatch.setenv(variable, cap)
+    assert native_bf16("cpu") is native
+
+
 def test_a_cpu_without_the_probes_counts_as_without_native_bf16(monkeypatch):
     monkeypatch.delattr(torch.cpu, "_is_avx512_bf16_supported", raising=False)
     monkeypatch.delattr(torch.cpu, "_is_amx_tile_supported", raising=False)

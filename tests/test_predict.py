@@ -31,7 +31,7 @@ from maskgd.models.detector import DetectorConfig, build_detector, decode_detect
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.pipeline import BUNDLE, PipelineError, crop_for_scale, parse_crop, parse_target
-from maskgd.serving import encode_image, log_pipeline_model
+from maskgd.serving import decode_image, encode_depth, encode_image, log_pipeline_model
 from maskgd.tracking import GRASP, PIPELINE, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.segmentation import SegmenterLitModule
@@ -326,6 +326,12 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_a_depth_map_travels_as_a_base64_tiff_unchanged():
+    depth = np.random.default_rng(0).uniform(0.5, 1.2, (48, 64)).astype(np.float32)
+    depth[3, 5] = 0.0  # a hole stays a hole
+    np.testing.assert_array_equal(decode_image(encode_depth(depth), "depth"), depth)
 
 
 def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthetic_root, tmp_path):

@@ -45,6 +45,14 @@ def encode_image(rgb: np.ndarray) -> str:
     return base64.b64encode(data.tobytes()).decode("ascii")
 
 
+def encode_depth(depth: np.ndarray) -> str:
+    """A depth map in metres as the base64 float32 TIFF a request carries."""
+    ok, data = cv2.imencode(".tiff", np.asarray(depth, np.float32))
+    if not ok:
+        raise ValueError("could not encode the depth map as TIFF")
+    return base64.b64encode(data.tobytes()).decode("ascii")
+
+
 def decode_image(text: str, what: str = "image") -> np.ndarray:
     """A base64 PNG/JPEG (``image``: RGB uint8) or single-channel TIFF (``depth``: float32)."""
     try:

@@ -30,13 +30,22 @@ log = logging.getLogger(__name__)
 FINGERPRINT = "fingerprint.json"
 
 
+# oneDNN's instruction sets below AVX512_CORE_BF16: capped to one of them (ONEDNN_MAX_CPU_ISA), its
+# convolutions emulate bf16 whatever the CPU has, and a training step ran 10-16x slower than in
+# float32 on an AVX512-BF16 EPYC (benchmarks/bench_precision.py; ATen's own cap changed nothing).
+_ONEDNN_WITHOUT_BF16 = {"SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI"}
+
+
 def native_bf16(accelerator: str) -> bool:
     """Whether bf16 autocast runs natively on ``accelerator``: a CUDA GPU that supports it, or a CPU
-    with AVX512-BF16 or AMX. Other CPUs emulate it, and a training step runs 2-3x slower than in
-    float32 (benchmarks/bench_precision.py)."""
+    with AVX512-BF16 or AMX that oneDNN may use. Other CPUs emulate it, and a training step runs 2-3x
+    slower than in float32 (benchmarks/bench_precision.py)."""
     if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
         return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
     if accelerator not in ("cpu", "auto"):
+        return False
+    cap = os.environ.get("ONEDNN_MAX_CPU_ISA", os.environ.get("DNNL_MAX_CPU_ISA", "")).upper()
+    if cap in _ONEDNN_WITHOUT_BF16:
         return False
     # PyTorch's own CPU probes (private, so an absent one counts as no support).
     probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
