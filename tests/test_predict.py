@@ -134,6 +134,10 @@ def test_bad_input_is_refused_with_a_reason(pipeline):
         Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb)
     depth = np.full((480, 640), 0.7, np.float32)
     assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, depth).width == 640
+    with pytest.raises(PipelineError, match="median is 700: depth is read in metres"):
+        pipeline.predict(rgb, depth=depth * 1000)  # millimetres
+    with pytest.raises(PipelineError, match="holds no depth"):
+        pipeline.predict(rgb, depth=np.full((480, 640), np.nan, np.float32))
 
 
 def test_any_frame_size_works(pipeline):
@@ -320,6 +324,10 @@ def test_predict_command_refuses_a_missing_model_or_a_mismatched_depth(bundle, s
     assert cli(["predict", str(image), "--depth", str(depth), "--model", str(bundle)]) == 1
     assert "depth map is 100x100, the image 640x480" in capsys.readouterr().err
     assert cli(["predict", str(image), str(image), "--depth", str(depth), "--model", str(bundle)]) == 2
+    millimetres = tmp_path / "camera_depth.png"
+    cv2.imwrite(str(millimetres), np.full((480, 640), 700, np.uint16))
+    assert cli(["predict", str(image), "--depth", str(millimetres), "--model", str(bundle)]) == 1
+    assert "camera_depth.png: uint16 depth; maskgd reads depth in metres" in capsys.readouterr().err
 
 
 def free_port() -> int:

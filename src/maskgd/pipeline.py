@@ -279,13 +279,32 @@ def _check_image(rgb, depth, view: ViewConfig) -> np.ndarray:
         raise PipelineError("the image is empty (0 pixels)")
     if rgb.dtype != np.uint8:
         raise PipelineError(f"expected 8-bit pixels, got {rgb.dtype}")
-    if depth is not None and depth.shape[:2] != rgb.shape[:2]:
-        raise PipelineError(
-            f"the depth map is {depth.shape[1]}x{depth.shape[0]}, the image {rgb.shape[1]}x{rgb.shape[0]}"
-        )
+    if depth is not None:
+        _check_depth(depth, rgb.shape[:2])
     if view.input == "rgd" and depth is None:
         raise PipelineError("this model reads RGD: give the depth map too")
     return np.ascontiguousarray(rgb[..., :3])
+
+
+# A grasping camera sees its table from well under this: a depth map whose middle value is beyond it is
+# in other units than metres (millimetres, most often), and would make every height absurd.
+_FARTHEST_TABLE_M = 10.0
+
+
+def _check_depth(depth, shape: tuple[int, int]) -> None:
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2:
+        shape_given = getattr(depth, "shape", None)
+        raise PipelineError(f"expected an (H, W) depth map, got {type(depth).__name__} of shape {shape_given}")
+    if depth.shape != tuple(shape):
+        raise PipelineError(f"the depth map is {depth.shape[1]}x{depth.shape[0]}, the image {shape[1]}x{shape[0]}")
+    valid = depth[np.isfinite(depth) & (depth > 0)]
+    if valid.size == 0:
+        raise PipelineError("the depth map holds no depth (every value is zero, negative or not a number)")
+    middle = float(np.median(valid))
+    if middle > _FARTHEST_TABLE_M:
+        raise PipelineError(
+            f"the depth map's median is {middle:g}: depth is read in metres (millimetres: divide by 1000)"
+        )
 
 
 def _to_frame(view_mask: np.ndarray, shape: tuple[int, int], crop: tuple[int, int, int]) -> np.ndarray:

@@ -39,10 +39,17 @@ def write_mask(path: Path, mask: np.ndarray) -> None:
 
 
 def read_depth(path: Path) -> np.ndarray:
-    """``(H, W)`` float32 depth from a single-channel TIFF."""
+    """``(H, W)`` float32 depth in metres from a single-channel floating-point TIFF."""
     depth = _read(path, cv2.IMREAD_UNCHANGED)
     if depth.ndim != 2:
         raise DatasetError(f"{path}: a depth image must have one channel, found shape {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        # A camera's integer depth is in its own units (most often millimetres): read as metres, every
+        # height would be a thousand times too large.
+        raise DatasetError(
+            f"{path}: {depth.dtype} depth; maskgd reads depth in metres as float32 "
+            "(for millimetres: depth.astype(np.float32) / 1000, written as a TIFF)"
+        )
     return depth.astype(np.float32, copy=False)
 
 
