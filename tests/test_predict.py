@@ -24,8 +24,8 @@ from torch import nn
 from maskgd import Pipeline
 from maskgd.augment import ViewConfig, view_image
 from maskgd.cli import main as cli
-from maskgd.data import read_cornell
-from maskgd.data.images import read_rgb, to_tensor, write_depth
+from maskgd.data import DatasetError, read_cornell
+from maskgd.data.images import read_depth, read_rgb, to_tensor, write_depth
 from maskgd.masks import whiten
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.opening import OpeningCheckConfig
@@ -327,13 +327,24 @@ def test_predict_command_refuses_a_missing_model_or_a_mismatched_depth(bundle, s
     millimetres = tmp_path / "camera_depth.png"
     cv2.imwrite(str(millimetres), np.full((480, 640), 700, np.uint16))
     assert cli(["predict", str(image), "--depth", str(millimetres), "--model", str(bundle)]) == 1
-    assert "camera_depth.png: uint16 depth; maskgd reads depth in metres" in capsys.readouterr().err
+    assert "camera_depth.png: uint16 depth, in the camera's units" in capsys.readouterr().err
+    out = tmp_path / "grasps.json"
+    command = ["predict", str(image), "--depth", str(millimetres), "--model", str(bundle), "--out", str(out)]
+    assert cli([*command, "--depth-scale", "0.001"]) == 0  # 700 mm: 0.7 m, as a float TIFF would say
 
 
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_a_cameras_integer_depth_reads_in_metres_only_with_its_scale(tmp_path):
+    path = tmp_path / "camera_depth.png"
+    cv2.imwrite(str(path), np.array([[700, 0], [1234, 65535]], np.uint16))
+    np.testing.assert_array_equal(read_depth(path, 0.001), np.array([[0.7, 0], [1.234, 65.535]], np.float32))
+    with pytest.raises(DatasetError, match="camera_depth.png: uint16 depth, in the camera's units"):
+        read_depth(path)
 
 
 def test_a_depth_map_travels_as_a_base64_tiff_unchanged():

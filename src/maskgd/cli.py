@@ -91,7 +91,7 @@ def _predict(args: argparse.Namespace) -> int:
         # One bad image is reported in its own entry; the others still get their grasps.
         try:
             rgb = read_rgb(image_path)
-            depth = read_depth(args.depth[number]) if args.depth else None
+            depth = read_depth(args.depth[number], args.depth_scale) if args.depth else None
             prediction = pipeline.predict(rgb, depth, target, args.top_k, crop)
         except (DatasetError, PipelineError) as error:
             message = str(error) if str(image_path) in str(error) else f"{image_path}: {error}"
@@ -152,6 +152,12 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     predict.add_argument(
         "--depth", nargs="+", type=Path, metavar="D", help="depth maps in metres (TIFF), one per image"
+    )
+    predict.add_argument(
+        "--depth-scale",
+        type=float,
+        metavar="M",
+        help="metres per unit of integer depth images (a camera's 16-bit PNG: 0.001 for millimetres)",
     )
     predict.add_argument(
         "--model",

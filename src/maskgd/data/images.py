@@ -38,19 +38,22 @@ def write_mask(path: Path, mask: np.ndarray) -> None:
     _write(path, np.where(mask, 255, 0).astype(np.uint8))
 
 
-def read_depth(path: Path) -> np.ndarray:
-    """``(H, W)`` float32 depth in metres from a single-channel floating-point TIFF."""
+def read_depth(path: Path, metres_per_unit: float | None = None) -> np.ndarray:
+    """``(H, W)`` float32 depth in metres from a single-channel image: a floating-point TIFF in metres,
+    or a camera's integer depth image (a 16-bit PNG or TIFF) with ``metres_per_unit`` (0.001 for
+    millimetres). An integer image without it is refused: read as metres, millimetres would make every
+    height a thousand times too large."""
     depth = _read(path, cv2.IMREAD_UNCHANGED)
     if depth.ndim != 2:
         raise DatasetError(f"{path}: a depth image must have one channel, found shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        # A camera's integer depth is in its own units (most often millimetres): read as metres, every
-        # height would be a thousand times too large.
+    if np.issubdtype(depth.dtype, np.floating):
+        return depth.astype(np.float32, copy=False)
+    if metres_per_unit is None:
         raise DatasetError(
-            f"{path}: {depth.dtype} depth; maskgd reads depth in metres as float32 "
-            "(for millimetres: depth.astype(np.float32) / 1000, written as a TIFF)"
+            f"{path}: {depth.dtype} depth, in the camera's units; say them in metres per unit "
+            "(maskgd predict --depth-scale 0.001 for millimetres)"
         )
-    return depth.astype(np.float32, copy=False)
+    return (depth.astype(np.float64) * metres_per_unit).astype(np.float32)
 
 
 def write_depth(path: Path, depth: np.ndarray) -> None:
