@@ -47,6 +47,7 @@ from maskgd.data.prepared import read_view_config
 from maskgd.data.synthetic import SyntheticConfig, read_image_families
 from maskgd.data.synthetic.objects import make_object
 from maskgd.evaluation import (
+    ROWS,
     Methods,
     load_real_frames,
     mask_area_fraction,
@@ -58,7 +59,7 @@ from maskgd.evaluation import (
 )
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
-from maskgd.training.grasping import GraspDataModule, GraspLitModule
+from maskgd.training.grasping import GraspDataModule, GraspLitModule, variant_whitening
 from maskgd.training.run import TrainerConfig, load_trained
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
@@ -151,12 +152,9 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path, 
     return figures
 
 
-# Per detector: the views it trains and validates on (as the train_grasp stage's variants), the row
-# that scores it on views with true masks, and the row on real frames.
-VARIANTS = {
-    "maskgd": (None, "predicted", "maskgd_gt_mask", "maskgd"),
-    "whole_image": ("none", "none", "whole_image", "whole_image"),
-}
+# Per detector (the train_grasp stage's variants): the row of the evaluation's method table that scores
+# it on views with true masks, and the row on real frames.
+VARIANTS = {"maskgd": ("maskgd_gt_mask", "maskgd"), "whole_image": ("whole_image", "whole_image")}
 
 
 def grasp_figures(
@@ -172,11 +170,12 @@ def grasp_figures(
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
-    train_whitening, val_whitening, views_row, real_row = VARIANTS[variant]
+    views_row, real_row = VARIANTS[variant]
+    train_whitening, val_whitening = variant_whitening(variant, stage["whiten_training_with"])
     appearance = AppearanceConfig(**stage.get("appearance", {}))
     data = GraspDataModule(
-        prepared, segmented, train_whitening or stage["whiten_training_with"], val_whitening, bins,
-        stage["batch_size"], appearance=appearance, seed=stage["seed"],
+        prepared, segmented, train_whitening, val_whitening, bins, stage["batch_size"],
+        appearance=appearance, seed=stage["seed"],
     )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     began = time.perf_counter()
@@ -184,7 +183,7 @@ def grasp_figures(
     seconds = time.perf_counter() - began
     detector = module.model.float().eval()
     figures: dict = {"fit_seconds": round(seconds, 1)}
-    methods = Methods(bins, **{views_row.removesuffix("_gt_mask"): detector})
+    methods = Methods(bins, **{ROWS[views_row][0]: detector})
     parts = ("val", *TEST_PARTS) if with_test else ("val",)
     figures |= views_accuracy(methods, views_row, params, prepared, parts)
     if world is not None:

@@ -23,15 +23,15 @@ from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, provenance_tags, register_pytorch_model
-from maskgd.training.grasping import GraspDataModule, GraspLitModule
+from maskgd.training.grasping import GraspDataModule, GraspLitModule, variant_whitening
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
 
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json
 
 VARIANTS = {
-    # name: (registered model, checkpoint folder, whitening for training, for validation)
-    "maskgd": (GRASP, Path("models/grasp"), None, "predicted"),
-    "whole_image": (GRASP_WHOLE_IMAGE, Path("models/grasp_whole_image"), "none", "none"),
+    # name: (registered model, checkpoint folder)
+    "maskgd": (GRASP, Path("models/grasp")),
+    "whole_image": (GRASP_WHOLE_IMAGE, Path("models/grasp_whole_image")),
 }
 
 
@@ -42,8 +42,8 @@ def main() -> None:
     params = load_params()
     name, _ = dataset_params(params)
     stage = params["train_grasp"]
-    registered, checkpoints, train_whitening, val_whitening = VARIANTS[variant]
-    train_whitening = train_whitening or stage["whiten_training_with"]
+    registered, checkpoints = VARIANTS[variant]
+    train_whitening, val_whitening = variant_whitening(variant, stage["whiten_training_with"])
     L.seed_everything(stage["seed"], workers=True)
 
     prepared, segmented = Path("data/prepared") / name, Path("data/segmented") / name

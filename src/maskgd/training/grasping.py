@@ -28,6 +28,13 @@ from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, 
 WHITENING = ("labels", "predicted", "none")
 
 
+def variant_whitening(variant: str, whiten_training_with: str) -> tuple[str, str]:
+    """The whitening of the views each detector the stages train learns on and is validated on:
+    Mask-GD's (``maskgd``) trains on ``whiten_training_with`` and is validated on the segmenter's
+    whitening, as it runs at test time; the whole-image baseline (``whole_image``) sees both as they are."""
+    return {"maskgd": (whiten_training_with, "predicted"), "whole_image": ("none", "none")}[variant]
+
+
 class GraspViews(Dataset):
     """A part's views as detector inputs (0-1 float tensors) and targets (angle labels, boxes).
 
