@@ -136,6 +136,12 @@ def test_bad_input_is_refused_with_a_reason(pipeline):
     assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, depth).width == 640
     with pytest.raises(PipelineError, match="median is 700: depth is read in metres"):
         pipeline.predict(rgb, depth=depth * 1000)  # millimetres
+    halves = np.full((480, 640), 5.0, np.float32)
+    halves[:, 320:] = 16.0  # an even count split at the bound: the middle pair's mean, 10.5 m, decides
+    with pytest.raises(PipelineError, match="median is 10.5"):
+        pipeline.predict(rgb, depth=halves)
+    halves[:, 320:] = 14.0  # 9.5 m: in metres
+    assert pipeline.predict(rgb, depth=halves).width == 640
     with pytest.raises(PipelineError, match="holds no depth"):
         pipeline.predict(rgb, depth=np.full((480, 640), np.nan, np.float32))
 

@@ -300,10 +300,12 @@ def _check_depth(depth, shape: tuple[int, int]) -> None:
     valid = depth[np.isfinite(depth) & (depth > 0)]
     if valid.size == 0:
         raise PipelineError("the depth map holds no depth (every value is zero, negative or not a number)")
-    middle = float(np.median(valid))
-    if middle > _FARTHEST_TABLE_M:
+    # The median beyond the bound, told by counting (sorting every pixel cost 3.5 ms a 640x480 frame):
+    # more than half the values beyond it, or exactly half and the middle pair's mean beyond it.
+    beyond = np.count_nonzero(valid > _FARTHEST_TABLE_M)
+    if 2 * beyond > valid.size or (2 * beyond == valid.size and np.median(valid) > _FARTHEST_TABLE_M):
         raise PipelineError(
-            f"the depth map's median is {middle:g}: depth is read in metres (millimetres: divide by 1000)"
+            f"the depth map's median is {np.median(valid):g}: depth is read in metres (millimetres: divide by 1000)"
         )
 
 
