@@ -116,6 +116,11 @@ train_segmenter:
     # rgbh: RGB and the height above the table surface, from depth (objects stand on the table, whatever
     # it looks like); rgb: colours only, for cameras without depth.
     inputs: rgbh
+    # rgbh: the share of training views (0-1) that read a blank height channel, drawn anew each epoch,
+    # so that the segmenter also learns a colour camera's views (given no depth, it is given a blank
+    # one). 0.3 was measured on validation data and not taken: it cost the views with depth more than
+    # it gave those without (docs/benchmarks.md).
+    height_dropout: 0.0
   # Changes of look (masks unchanged) on every training view, drawn anew each epoch: what a table
   # family, light or camera the segmenter never saw may do (maskgd.augment.AppearanceConfig). hue in
   # degrees; saturation, brightness and contrast fractions, gamma a fraction around 1, all either

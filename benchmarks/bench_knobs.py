@@ -3,7 +3,8 @@ has run: what a knob does, without re-running the pipeline.
 
 ``segmenter``: the segmenter trained as the train_segmenter stage trains it (same DataModule, same
 LightningModule) with ``-S`` overrides of ``train_segmenter``; prints its mask IoU on the validation
-views. ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it (on views whitened
+views (and without their depth, for one trained on blank heights too: ``-S model.height_dropout=0.3``).
+``grasp``: Mask-GD's detector trained as the train_grasp stage trains it (on views whitened
 with their labelled masks, Lightning's validation on the segmenter's), with ``-S`` overrides of
 ``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy on the
 validation views whitened with their true masks, per shape too; ``--variant whole_image`` trains and
@@ -14,10 +15,12 @@ held-out family's views and, for the segmenter, each set of real frames of ``eva
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
 changed (the project's other data is linked, not copied). ``--world DIR`` (``grasp``) scores the detector
 on a world of another seed too (``benchmarks/bench_turns.py`` makes one): 408 views of objects that
-are neither training nor test objects, where a choice may look; ``--real-validation`` (``grasp``) on the
+are neither training nor test objects, where a choice may look; ``--real-validation`` (``grasp``) scores it on the
 validation objects' frames of each set of ``evaluate.real_frames`` with a grouping file (the frames kept
 apart from the reported ones), whitened by the project's segmenter, each frame's hit listed so that two
-runs can be paired, the heuristic on the same masks beside it. Both score the weights of the last epoch
+runs can be paired, the heuristic on the same masks beside it; for ``segmenter``, Mask-GD there with
+the project's detector on the new segmenter's masks (and without depth, where it reads views without
+depth). Both score the weights of the last epoch
 (the stages keep the best validation epoch: the same one when validation rises to the end) in
 float32, and log nothing to MLflow.
 
@@ -59,6 +62,7 @@ from maskgd.evaluation import (
 )
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
+from maskgd.segment import reads_height, reads_without_depth
 from maskgd.training.grasping import GraspDataModule, GraspLitModule, variant_whitening
 from maskgd.training.run import TrainerConfig, load_trained
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
@@ -117,13 +121,16 @@ def trainer(max_epochs: int, settings: dict) -> L.Trainer:
     )  # fmt: skip
 
 
-def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path, with_test: bool) -> dict:
+def segmenter_figures(
+    project: Path, params: dict, stage: dict, prepared: Path, with_test: bool, real_validation: bool
+) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     inputs = stage["model"].get("inputs", "rgb")
     module = SegmenterLitModule(model=stage["model"], lr=stage["lr"], weight_decay=stage["weight_decay"])
     data = SegmentationDataModule(
-        prepared, stage["batch_size"], 0, AppearanceConfig(**stage["appearance"]), stage["seed"], inputs
-    )
+        prepared, stage["batch_size"], 0, AppearanceConfig(**stage["appearance"]), stage["seed"], inputs,
+        stage["model"].get("height_dropout", 0.0),
+    )  # fmt: skip
     began = time.perf_counter()
     trainer(stage["max_epochs"], params["trainer"]).fit(module, data)
     seconds = time.perf_counter() - began
@@ -135,9 +142,18 @@ def segmenter_figures(project: Path, params: dict, stage: dict, prepared: Path, 
         records, views = read_part(prepared / part)
         ious = view_ious(predicted_part(views, network))
         figures[part] = round(float(np.mean(ious)), 4)
+        if part == "val" and reads_height(network) and reads_without_depth(network):
+            blank = predicted_part([replace(v, depth=None) for v in views], network)
+            figures["val_without_depth"] = round(float(np.mean(view_ious(blank))), 4)
         if part in TEST_PARTS:
             for record, iou in zip(records, ious, strict=True):
                 by_family.setdefault(families[record.sample_id], []).append(iou)
+    if real_validation:
+        # Mask-GD with the project's detector (one look, no opening check) on this segmenter's masks.
+        detector = load_trained(GraspLitModule, project / "models/grasp").model.eval()
+        methods = Methods(params["train_grasp"]["model"]["angle_bins"], maskgd=detector)
+        rows = ("maskgd", "maskgd_without_depth", "heuristic")
+        figures["real_validation"] = real_validation_hits(methods, rows, network, project, params, prepared)
     if not with_test:
         return figures
     figures["test_by_family"] = {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())}
@@ -194,15 +210,18 @@ def grasp_figures(
         views = sum(f["views"] for f in figures["world"].values())
         figures["world"]["all"] = {"accuracy": round(right / views, 4), "views": views}
     if real_validation:
-        figures["real_validation"] = real_validation_hits(methods, real_row, project, params, prepared)
+        segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
+        rows = (real_row, "heuristic")
+        figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared)
     return figures
 
 
-def real_validation_hits(methods: Methods, row: str, project: Path, params: dict, prepared: Path) -> dict:
-    """Row ``row``'s hits (Mask-GD: the project's segmenter and this detector, one look, no opening
-    check; or the whole-image detector) and the heuristic's on the segmenter's masks, on the validation
-    objects' frames of each real set with a grouping file, frame by frame."""
-    segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
+def real_validation_hits(
+    methods: Methods, rows: tuple[str, ...], segmenter, project: Path, params: dict, prepared: Path
+) -> dict:
+    """The hits of each of ``rows`` that the frames allow (Mask-GD: one look, no opening check), the
+    heuristic's on ``segmenter``'s masks among them, on the validation objects' frames of each real set
+    with a grouping file, frame by frame for the first row."""
     evaluate = params["evaluate"]
     methods = replace(methods, heuristic=evaluate["heuristic"])
     figures = {}
@@ -210,13 +229,15 @@ def real_validation_hits(methods: Methods, row: str, project: Path, params: dict
         if frames.objects is None:
             continue
         data = load_real_frames(replace(frames, role="validation"), read_view_config(prepared), segmenter)
-        hits = {name: image_successes(methods.predict(name, data), data["truths"]) for name in (row, "heuristic")}
+        hits = {
+            name: image_successes(methods.predict(name, data), data["truths"]) for name in rows if ROWS[name][1] in data
+        }
         figures[frames.name] = {
             **{name: int(np.sum(h)) for name, h in hits.items()},
             "frames": len(data["truths"]),
             "per_frame": [
                 [frame, obj, bool(hit)]
-                for frame, obj, hit in zip(data["sample_ids"], data["object_ids"], hits[row], strict=True)
+                for frame, obj, hit in zip(data["sample_ids"], data["object_ids"], hits[rows[0]], strict=True)
             ],
         }
     return figures
@@ -254,7 +275,7 @@ def main() -> None:
         "--variant", choices=sorted(VARIANTS), default="maskgd", help="grasp: which detector (the stage's variants)"
     )
     parser.add_argument(
-        "--real-validation", action="store_true", help="grasp: also score the real sets' validation objects' frames"
+        "--real-validation", action="store_true", help="also score the real sets' validation objects' frames"
     )
     parser.add_argument(
         "--with-test", action="store_true", help="also score the test views and the real frames (reported figures)"
@@ -270,7 +291,7 @@ def main() -> None:
         source = remade_views(project, params, augmentation, Path(scratch)) if augmentation else project
         prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
         if args.stage == "segmenter":
-            figures = segmenter_figures(project, params, stage, prepared, args.with_test)
+            figures = segmenter_figures(project, params, stage, prepared, args.with_test, args.real_validation)
         else:
             figures = grasp_figures(
                 project, params, stage, args.variant, prepared, segmented, args.world, args.with_test,

@@ -37,6 +37,7 @@ METHODS = [
     ("whole-image detector (same detector, no mask)", "whole_image"),
     ("principal-axis heuristic, predicted masks", "heuristic"),
     ("principal-axis heuristic, true masks", "heuristic_gt_mask"),
+    ("Mask-GD without depth (its segmenter given none)", "maskgd_without_depth"),
 ]
 # The paper's figures (RGB input; REFERENCE.md section 1), by the column they stand beside.
 PAPER = {
@@ -115,6 +116,8 @@ def render_table(metrics: dict, segment: dict) -> str:
         "|---" * (len(columns) + 1) + "|",
     ]
     for label, method in METHODS:
+        if not any(method in block for _, _, _, block in columns):
+            continue  # a row this run has no figure for (no segmenter that reads views without depth)
         cells = []
         for kind, _, _, block in columns:
             if kind == "multi_object" and method == "whole_image":

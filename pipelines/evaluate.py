@@ -82,11 +82,16 @@ def main() -> None:
     if (raw / "synthetic.json").exists():
         families = read_image_families(raw)
         metrics["training_families"] = list(params["datasets"][name]["synthetic"]["backgrounds"])
-    tests = score_test_parts(methods, prepared, segmented, families, seed, stage["overlays"], stage["latency_images"])
+    # Each part also as a colour camera gives it: the segmenter without depth (a height-reading one: blank).
+    segmenter = deployable.segmenter
+    tests = score_test_parts(
+        methods, prepared, segmented, families, seed, stage["overlays"], stage["latency_images"], segmenter
+    )
     metrics |= tests.metrics
     if (prepared / "background_shift" / INDEX).exists():
         shifted = split_params["background_shift"]
-        metrics |= score_background_shift(methods, prepared, segmented, families, seed, shifted, tests.successes)
+        before = tests.successes
+        metrics |= score_background_shift(methods, prepared, segmented, families, seed, shifted, before, segmenter)
     # Zero-shot on each set of real frames: nothing trained on them; a set is skipped, with the reason,
     # where its frames are absent.
     real = {

@@ -42,6 +42,7 @@ def main() -> None:
             AppearanceConfig(**stage["appearance"]),
             stage["seed"],
             inputs,
+            stage["model"].get("height_dropout", 0.0),
         ),
         CHECKPOINTS,
         settings={"stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},

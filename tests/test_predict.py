@@ -134,6 +134,10 @@ def test_bad_input_is_refused_with_a_reason(pipeline):
         Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb)
     depth = np.full((480, 640), 0.7, np.float32)
     assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, depth).width == 640
+    # A colour camera's frame: asked for, a blank height channel; trained on blank heights too, by itself.
+    assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, blank_height=True).width == 640
+    also_blank = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh", height_dropout=0.2))
+    assert Pipeline(also_blank, pipeline.detector, VIEW, 19).predict(rgb).width == 640
     with pytest.raises(PipelineError, match="median is 700: depth is read in metres"):
         pipeline.predict(rgb, depth=depth * 1000)  # millimetres
     halves = np.full((480, 640), 5.0, np.float32)
@@ -337,6 +341,18 @@ def test_predict_command_refuses_a_missing_model_or_a_mismatched_depth(bundle, s
     out = tmp_path / "grasps.json"
     command = ["predict", str(image), "--depth", str(millimetres), "--model", str(bundle), "--out", str(out)]
     assert cli([*command, "--depth-scale", "0.001"]) == 0  # 700 mm: 0.7 m, as a float TIFF would say
+
+
+def test_predict_command_gives_a_colour_camera_a_blank_height_only_when_asked(synthetic_root, tmp_path, capsys):
+    torch.manual_seed(0)
+    height_reading = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh"))
+    bundle = Pipeline(height_reading, tiny_detector(), VIEW, 19).save(tmp_path / "pipeline")
+    image = sorted(synthetic_root.rglob("pcd*r.png"))[0]
+    assert cli(["predict", str(image), "--model", str(bundle)]) == 1
+    assert "reads height above the table: give the depth map too" in capsys.readouterr().err
+    out = tmp_path / "grasps.json"
+    assert cli(["predict", str(image), "--model", str(bundle), "--blank-height", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["images"][0]["width"] == 640
 
 
 def free_port() -> int:

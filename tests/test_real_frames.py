@@ -14,8 +14,10 @@ from maskgd.augment import ViewConfig
 from maskgd.data import DatasetError, GraspDataset, SampleEntry
 from maskgd.data.grouping import FrameObject, group_objects, read_grouping
 from maskgd.evaluation import Methods, load_real_frames, real_frame_sets, render_report, score_real_frames
+from maskgd.masks import target_mask, whiten
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.pipeline import Pipeline
+from maskgd.segment import predict_masks
 from test_predict import TINY_SEGMENTER, tiny_detector
 
 from conftest import REPO
@@ -148,13 +150,28 @@ def test_a_set_without_true_masks_is_scored_without_true_mask_rows(cornell_set, 
     block = score_real_frames(methods, frames, pipeline, seed=0)
     assert {"maskgd", "whole_image", "heuristic"} <= set(block)
     assert not {"maskgd_gt_mask", "heuristic_gt_mask"} & set(block)
-    assert set(block["differences"]) == {"maskgd-whole_image", "maskgd-heuristic"}
+    colour_camera = {"maskgd-maskgd_without_depth", "maskgd_without_depth-whole_image"}
+    assert set(block["differences"]) == {"maskgd-whole_image", "maskgd-heuristic"} | colour_camera
     assert block["segmentation_iou"] is None and block["true_masks"].startswith("absent")
     # The masks' share of the view is the segmenter's masks' on these very frames (a table-wide blob shows here).
     masks = load_real_frames(frames, VIEW, segmenter)["predicted_masks"]
     assert block["mask_area_fraction"] == round(float(np.mean([m.mean() for m in masks])), 4)
     assert (block["images"], block["objects"], block["interval_over"], block["role"]) == (3, 2, "objects", "test")
     assert [Path(s["path"]).name for s in block["frames_skipped"]] == ["pcd0102r.png", "pcd0103r.png"]
+
+
+def test_a_height_reading_segmenter_adds_mask_gd_as_a_colour_camera_runs_it(cornell_set, segmenter):
+    pipeline = Pipeline(segmenter, tiny_detector(), VIEW, angle_bins=19)
+    methods = Methods(19, pipeline.detect, tiny_detector(), {"opening": 25, "jaw": 12})
+    (frames,) = real_frame_sets([cornell_set | {"role": "test"}])
+    part = load_real_frames(frames, VIEW, segmenter)
+    # The frames as the deployed pipeline whitens them when it is given no depth map: a blank height.
+    for image, whitened in zip(part["images"], part["whitened_without_depth"], strict=True):
+        (mask,) = predict_masks(segmenter, [image], blank_height=True)
+        np.testing.assert_array_equal(whitened, whiten(image, target_mask(mask)))
+    block = score_real_frames(methods, frames, pipeline, seed=0)
+    assert {"maskgd", "maskgd_without_depth", "whole_image", "heuristic"} <= set(block)
+    assert {"maskgd-maskgd_without_depth", "maskgd_without_depth-whole_image"} <= set(block["differences"])
 
 
 def test_a_set_that_cannot_be_read_is_skipped_whole_with_the_reason(cornell_set, segmenter, tmp_path):

@@ -87,6 +87,37 @@ def test_a_height_reading_segmenter_takes_four_channels_and_imagenet_weights_for
     assert segmenter_input(model, image, np.full((32, 32), 0.7, np.float32)).shape == (4, 32, 32)
     with pytest.raises(ValueError, match="needs the depth image"):
         segmenter_input(model, image, None)
+    assert (segmenter_input(model, image, None, blank_height=True)[3] == 0).all()  # asked for: a blank height
+
+
+def test_a_segmenter_trained_on_blank_heights_reads_a_view_without_depth_as_one():
+    model = Segmenter(SegmenterConfig(**TINY, inputs="rgbh", height_dropout=0.3)).eval()
+    image = np.full((32, 32, 3), 90, np.uint8)
+    blank = segmenter_input(model, image, None)
+    assert blank.shape == (4, 32, 32) and (blank[3] == 0).all()
+    torch.testing.assert_close(blank[:3], segmenter_input(model, image, np.full((32, 32), 0.7, np.float32))[:3])
+    for wrong in ({"height_dropout": 0.3}, {"inputs": "rgbh", "height_dropout": 1.5}):
+        with pytest.raises(ValueError, match="height_dropout is a share"):
+            SegmenterConfig(**wrong)
+
+
+def test_height_dropout_blanks_a_share_of_views_anew_each_epoch_and_nothing_else(prepared_root):
+    plain = MaskDataset(prepared_root / "train", inputs="rgbh")
+    dropped = MaskDataset(prepared_root / "train", seed=3, inputs="rgbh", height_dropout=0.5)
+    assert not plain.height_dropout and not any(plain[i][0][3].eq(0).all() for i in range(len(plain)))
+
+    def blanked(epoch: int) -> list[int]:
+        dropped.appearance.epoch = epoch
+        views = [dropped[i] for i in range(len(dropped))]
+        for (image, mask), (colours, true_mask) in zip(views, (plain[i] for i in range(len(plain))), strict=True):
+            assert torch.equal(image[:3], colours[:3]) and torch.equal(mask, true_mask)
+        return [i for i, (image, _) in enumerate(views) if image[3].eq(0).all()]
+
+    first = blanked(0)
+    assert 0 < len(first) < len(dropped) and blanked(0) == first  # seeded: the same epoch, the same views
+    assert any(blanked(epoch) != first for epoch in (1, 2, 3))
+    with pytest.raises(ValueError, match="height_dropout is a share"):
+        MaskDataset(prepared_root / "train", inputs="rgbh", height_dropout=-0.1)
 
 
 def test_appearance_changes_are_seeded_per_view_and_epoch_and_leave_masks_and_height(prepared_root):

@@ -92,7 +92,7 @@ def _predict(args: argparse.Namespace) -> int:
         try:
             rgb = read_rgb(image_path)
             depth = read_depth(args.depth[number], args.depth_scale) if args.depth else None
-            prediction = pipeline.predict(rgb, depth, target, args.top_k, crop)
+            prediction = pipeline.predict(rgb, depth, target, args.top_k, crop, args.blank_height)
         except (DatasetError, PipelineError) as error:
             message = str(error) if str(image_path) in str(error) else f"{image_path}: {error}"
             print(f"maskgd predict: {message}", file=sys.stderr)
@@ -158,6 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         metavar="M",
         help="metres per unit of integer depth images (a camera's 16-bit PNG: 0.001 for millimetres)",
+    )
+    predict.add_argument(
+        "--blank-height",
+        action="store_true",
+        help="without --depth: give a height-reading segmenter a blank height channel (a colour camera; weaker)",
     )
     predict.add_argument(
         "--model",

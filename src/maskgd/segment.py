@@ -29,29 +29,45 @@ def reads_height(model: torch.nn.Module) -> bool:
     return getattr(getattr(model, "config", None), "inputs", "rgb") == "rgbh"
 
 
-def segmenter_input(model: torch.nn.Module, image: np.ndarray, depth: np.ndarray | None) -> torch.Tensor:
+def reads_without_depth(model: torch.nn.Module) -> bool:
+    """Whether ``model`` was made to read a view without depth: a colour-only one, or a height-reading
+    one trained on views with a blank height channel too (``height_dropout``)."""
+    return not reads_height(model) or model.config.height_dropout > 0
+
+
+def segmenter_input(
+    model: torch.nn.Module, image: np.ndarray, depth: np.ndarray | None, blank_height: bool = False
+) -> torch.Tensor:
     """The ``(C, H, W)`` tensor ``model`` reads for a view: its colours, and the height channel where
-    the model takes it (which needs the view's depth)."""
+    the model takes it, from the view's depth. Without depth a height-reading model is refused, unless
+    it was trained on blank height channels or ``blank_height`` asks for one anyway (zeros: a flat
+    table, all that is left for a colour camera)."""
     colours = to_tensor(image)
     if not reads_height(model):
         return colours
     if depth is None:
-        raise ValueError("this segmenter reads height above the table: it needs the depth image")
+        if not (blank_height or reads_without_depth(model)):
+            raise ValueError("this segmenter reads height above the table: it needs the depth image")
+        return torch.cat([colours, torch.zeros((1, *colours.shape[1:]))])
     return torch.cat([colours, torch.from_numpy(height_channel(depth))[None]])
 
 
 @torch.no_grad()
 def predict_masks(
-    model: Segmenter, images: list[np.ndarray], depths: list[np.ndarray | None] | None = None, batch_size: int = 16
+    model: Segmenter,
+    images: list[np.ndarray],
+    depths: list[np.ndarray | None] | None = None,
+    batch_size: int = 16,
+    blank_height: bool = False,
 ) -> list[np.ndarray]:
-    """Boolean masks for uint8 views of one size (with their depth, for a model that reads height),
-    ``batch_size`` at a time."""
+    """Boolean masks for uint8 views of one size (with their depth, for a model that reads height; see
+    :func:`segmenter_input` for ``blank_height``), ``batch_size`` at a time."""
     model.eval()
     depths = depths if depths is not None else [None] * len(images)
     masks = []
     for start in range(0, len(images), batch_size):
         pairs = zip(images[start : start + batch_size], depths[start : start + batch_size], strict=True)
-        batch = torch.stack([segmenter_input(model, image, depth) for image, depth in pairs])
+        batch = torch.stack([segmenter_input(model, image, depth, blank_height) for image, depth in pairs])
         masks.extend(model.predict_masks(batch).numpy())
     return masks
 

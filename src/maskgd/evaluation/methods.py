@@ -31,6 +31,7 @@ from maskgd.segment import predict_masks
 ROWS = {
     "maskgd": ("maskgd", "whitened"),
     "maskgd_gt_mask": ("maskgd", "true_whitened"),
+    "maskgd_without_depth": ("maskgd", "whitened_without_depth"),
     "whole_image": ("whole_image", "images"),
     "heuristic": ("heuristic", "target_masks"),
     "heuristic_gt_mask": ("heuristic", "true_masks"),
@@ -60,8 +61,10 @@ class Methods:
             raise ValueError(f"the row {row!r} needs the {source} detector, which these methods were not given")
         return top1_predictions(detector, part[inputs], self.angle_bins)
 
-    def predict_all(self, part: dict[str, list], rows: Sequence[str] = tuple(ROWS)) -> dict[str, list[Grasp | None]]:
-        """Each of ``rows``' top-1 grasps for every view of ``part``."""
+    def predict_all(self, part: dict[str, list], rows: Sequence[str] | None = None) -> dict[str, list[Grasp | None]]:
+        """Each of ``rows``' top-1 grasps for every view of ``part`` (None: every row ``part`` has the
+        inputs of)."""
+        rows = [row for row, (_, inputs) in ROWS.items() if inputs in part] if rows is None else rows
         return {row: self.predict(row, part) for row in rows}
 
 

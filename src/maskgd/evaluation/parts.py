@@ -4,7 +4,8 @@ grasps), ``images``, ``depths``, where the views have true masks ``true_masks`` 
 ``target_masks`` (the largest object each finds, the one the deployed pipeline grasps:
 :func:`maskgd.masks.target_mask`) and ``whitened`` (the views whitened with those). A prepared test
 part adds its ``records``, a set of real frames its ``object_ids``, ``sample_ids`` and the frames it
-``skipped``.
+``skipped``; given a height-reading segmenter, ``whitened_without_depth``: the views whitened as they
+would be for a colour camera, the segmenter given a blank height channel.
 """
 
 from __future__ import annotations
@@ -59,12 +60,24 @@ def predicted_part(views: Sequence[View], segmenter: Segmenter) -> dict[str, lis
     return view_part(views, predict_masks(segmenter, [v.image for v in views], [v.depth for v in views]))
 
 
-def load_part(prepared: Path, segmented: Path, part: str) -> dict[str, list]:
-    """The prepared part ``part`` with the masks and whitened views the segment stage wrote for it."""
+def without_depth(segmenter: Segmenter, images: Sequence[np.ndarray]) -> dict[str, list]:
+    """For a height-reading segmenter, ``whitened_without_depth``: ``images`` whitened as for a colour
+    camera, the segmenter given a blank height channel (nothing for a colour-only segmenter, whose
+    ``whitened`` views are these already)."""
+    if not reads_height(segmenter):
+        return {}
+    masks = predict_masks(segmenter, list(images), blank_height=True)
+    return {"whitened_without_depth": [whiten(i, target_mask(m)) for i, m in zip(images, masks, strict=True)]}
+
+
+def load_part(prepared: Path, segmented: Path, part: str, segmenter: Segmenter | None = None) -> dict[str, list]:
+    """The prepared part ``part`` with the masks and whitened views the segment stage wrote for it (and,
+    given the stage's ``segmenter``, :func:`without_depth`)."""
     records, views = read_part(prepared / part)
     masks = [read_mask(segmented / part / "masks" / f"{r.key}.png") for r in records]
     whitened = [read_rgb(segmented / part / "images" / f"{r.key}.png") for r in records]
-    return view_part(views, masks, whitened) | {"records": records}
+    colour_camera = without_depth(segmenter, [v.image for v in views]) if segmenter is not None else {}
+    return view_part(views, masks, whitened) | colour_camera | {"records": records}
 
 
 @dataclass(frozen=True)
@@ -135,11 +148,15 @@ def load_real_frames(frames: RealFrameSet, view: ViewConfig, segmenter: Segmente
             continue
         samples.append(sample)
         views.append(make_view(sample.rgb, sample.depth, sample.mask, sample.grasps, framing))
-    return predicted_part(views, segmenter) | {
-        "object_ids": [s.object_id for s in samples],
-        "sample_ids": [s.sample_id for s in samples],
-        "skipped": list(dataset.skipped),
-    }
+    return (
+        predicted_part(views, segmenter)
+        | without_depth(segmenter, [v.image for v in views])
+        | {
+            "object_ids": [s.object_id for s in samples],
+            "sample_ids": [s.sample_id for s in samples],
+            "skipped": list(dataset.skipped),
+        }
+    )
 
 
 def view_ious(part: dict[str, list]) -> list[float]:

@@ -42,6 +42,8 @@ METHODS = (
     ("heuristic", "baseline: principal-axis heuristic (predicted masks)"),
     ("heuristic_gt_mask", "baseline: principal-axis heuristic (true masks)"),
 )
+# The real frames add Mask-GD as a colour camera runs it: its segmenter given no depth.
+REAL_FRAME_METHODS = (*METHODS, ("maskgd_without_depth", "ours: Mask-GD without depth (a colour camera)"))
 
 
 def _ranking_note(detection: dict | None) -> list[str]:
@@ -114,7 +116,7 @@ def _real_frame_lines(name: str, real: dict) -> list[str]:
         "",
         "| method | top-1 accuracy |",
         "|---|---|",
-        *(f"| {label} | {_with_interval(real, key)} |" for key, label in METHODS if key in real),
+        *(f"| {label} | {_with_interval(real, key)} |" for key, label in REAL_FRAME_METHODS if key in real),
         "",
     ]
 

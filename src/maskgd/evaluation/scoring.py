@@ -24,12 +24,15 @@ STRICT = {"angle15": {"max_angle": 15.0}, "jaccard40": {"min_jaccard": 0.40}}
 
 
 # The comparisons the tables draw, each first minus second on the same images: Mask-GD against its
-# baselines, and with true masks against the heuristic on them.
+# baselines, with true masks against the heuristic on them, and without depth against with it and
+# against the whole-image detector (the two ways a colour camera has).
 DIFFERENCES = (
     ("maskgd", "whole_image"),
     ("maskgd", "heuristic"),
     ("maskgd", "whole_image_on_target"),
     ("maskgd_gt_mask", "heuristic_gt_mask"),
+    ("maskgd", "maskgd_without_depth"),
+    ("maskgd_without_depth", "whole_image"),
 )
 
 

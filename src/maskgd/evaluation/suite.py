@@ -13,12 +13,13 @@ from torch import nn
 
 from maskgd.data import DatasetError
 from maskgd.data.prepared import INDEX
-from maskgd.evaluation.methods import ROWS, Methods, target_successes
+from maskgd.evaluation.methods import Methods, target_successes
 from maskgd.evaluation.parts import RealFrameSet, load_part, load_real_frames, mask_area_fraction, view_ious
 from maskgd.evaluation.report import overlay_examples
 from maskgd.evaluation.scoring import angle_confusion, score_methods, scores_by_family, summarise, threshold_sweeps
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes, paired_difference
+from maskgd.models.segmenter import Segmenter
 from maskgd.pipeline import Pipeline
 
 TESTS = ("image_wise", "object_wise")
@@ -50,10 +51,12 @@ def score_test_parts(
     seed: int,
     overlays: int,
     timing_views: int,
+    segmenter: Segmenter | None = None,
 ) -> ScoredTests:
     """Every method on each test part there is (``test_image_wise``, ``test_object_wise``), with the
-    segment stage's masks; ``families``: each sample's table family (empty where unknown); ``overlays``:
-    how many best and worst views of each test to draw. Intervals count objects, not their views."""
+    segment stage's masks (and given its ``segmenter``, Mask-GD without depth too); ``families``: each
+    sample's table family (empty where unknown); ``overlays``: how many best and worst views of each test
+    to draw. Intervals count objects, not their views."""
     tests = [t for t in TESTS if (prepared / f"test_{t}" / INDEX).exists()]
     metrics: dict = {}
     pooled: dict[str, list] = {}
@@ -63,7 +66,7 @@ def score_test_parts(
     samples: list[str] = []
     ious, sweeps, confusion, pictures = [], {}, [], {}
     for test in tests:
-        part = load_part(prepared, segmented, f"test_{test}")
+        part = load_part(prepared, segmented, f"test_{test}", segmenter)
         if test == tests[0]:
             timed = part["images"][:timing_views], part["depths"][:timing_views]
         predictions = methods.predict_all(part)
@@ -102,13 +105,14 @@ def score_background_shift(
     seed: int,
     family: str,
     before: dict[str, dict[str, bool]],
+    segmenter: Segmenter | None = None,
 ) -> dict:
     """Every method on the background-shift part (the test scenes on the held-out ``family``'s tables),
     the segmenter's IoU there, each method's ``drop``: its accuracy on the same scenes before the shift
     (``before``: per method each view's success by sample, :attr:`ScoredTests.successes`) minus after,
     paired scene by scene, and, where families are known, the same taken apart by the family each scene
     was drawn on before the shift: like with like. Intervals count objects."""
-    part = load_part(prepared, segmented, "background_shift")
+    part = load_part(prepared, segmented, "background_shift", segmenter)
     predictions = methods.predict_all(part)
     ious = view_ious(part)
     objects = [r.object_id for r in part["records"]]
@@ -145,9 +149,8 @@ def score_real_frames(methods: Methods, frames: RealFrameSet, pipeline: Pipeline
     skipped = [{"path": str(s.path), "reason": s.reason} for s in part["skipped"]]
     if not part["truths"]:
         return {"skipped": f"{frames.path}: no usable frame", "frames_skipped": skipped}
-    rows = [row for row, (_, inputs) in ROWS.items() if inputs in part]
     objects, masks = part["object_ids"], part["predicted_masks"]
-    block = score_methods(methods.predict_all(part, rows), part["truths"], seed, objects) | {
+    block = score_methods(methods.predict_all(part), part["truths"], seed, objects) | {
         "segmentation_iou": mean_mask_iou(masks, part["true_masks"]) if "true_masks" in part else None,
         "mask_area_fraction": mask_area_fraction(masks),
         "path": str(frames.path),

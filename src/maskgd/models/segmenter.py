@@ -39,12 +39,17 @@ class SegmenterConfig:
     deep_supervision: bool = False
     pretrained: str = "none"
     input_size: int | None = None
-    inputs: str = "rgb"
     """Run at this size (longer side) and up-sample the logits back: a CPU-sized model's trade."""
+    inputs: str = "rgb"
+    height_dropout: float = 0.0
+    """``rgbh``: the share of training views that read a blank height channel (zeros), drawn anew each
+    epoch; above 0 the segmenter has learnt to read a view without depth as well (a colour camera)."""
 
     def __post_init__(self) -> None:
         if self.inputs not in INPUTS:
             raise ValueError(f"inputs must be one of {sorted(INPUTS)}, got {self.inputs!r}")
+        if not 0.0 <= self.height_dropout <= 1.0 or (self.height_dropout and self.inputs != "rgbh"):
+            raise ValueError(f"height_dropout is a share (0-1) of rgbh training views, got {self.height_dropout}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
         if len(self.decoder_channels) != LEVELS - 1:

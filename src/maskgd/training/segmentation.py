@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import lightning as L
@@ -23,11 +24,18 @@ class MaskDataset(Dataset):
 
     With ``appearance``, every image is changed in look (not in geometry) as it is read
     (:class:`~maskgd.augment.AppearanceChanges`, its epoch set by the module). ``inputs="rgbh"`` adds
-    the height channel, computed once from each view's depth.
+    the height channel, computed once from each view's depth; with ``height_dropout`` that share of
+    the views, drawn anew each epoch, reads a blank height channel (zeros: what the segmenter is given
+    for a view without depth), so that one segmenter also serves a camera without depth.
     """
 
     def __init__(
-        self, part_dir: Path, appearance: AppearanceConfig | None = None, seed: int = 0, inputs: str = "rgb"
+        self,
+        part_dir: Path,
+        appearance: AppearanceConfig | None = None,
+        seed: int = 0,
+        inputs: str = "rgb",
+        height_dropout: float = 0.0,
     ) -> None:
         records = read_index(part_dir)
         views = [read_view(part_dir, record) for record in records]
@@ -41,6 +49,9 @@ class MaskDataset(Dataset):
                 raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for rgbh input")
             self.heights = torch.from_numpy(np.stack([height_channel(v.depth) for v in views]))[:, None]
         self.appearance = AppearanceChanges(appearance, seed)
+        if not 0.0 <= height_dropout <= 1.0:
+            raise ValueError(f"height_dropout is a share of the views, 0-1: got {height_dropout}")
+        self.seed, self.height_dropout = seed, height_dropout
 
     def __len__(self) -> int:
         return len(self.images)
@@ -51,8 +62,16 @@ class MaskDataset(Dataset):
             image = torch.from_numpy(self.appearance(image.permute(1, 2, 0).numpy(), index)).permute(2, 0, 1)
         image = image.float() / 255.0
         if self.heights is not None:
-            image = torch.cat([image, self.heights[index]])
+            image = torch.cat([image, self.heights[index] * (not self._height_dropped(index))])
         return image, self.masks[index].float()
+
+    def _height_dropped(self, index: int) -> bool:
+        """Whether view ``index`` reads a blank height channel this epoch (the appearance changes' epoch),
+        seeded by ``(seed, epoch, index)`` as they are."""
+        if not self.height_dropout:
+            return False
+        draw = zlib.crc32(f"{self.seed}:{self.appearance.epoch}:{index}:height".encode()) / 2**32
+        return draw < self.height_dropout
 
 
 class SegmentationDataModule(L.LightningDataModule):
@@ -66,15 +85,18 @@ class SegmentationDataModule(L.LightningDataModule):
         appearance: AppearanceConfig | None = None,
         seed: int = 0,
         inputs: str = "rgb",
+        height_dropout: float = 0.0,
     ) -> None:
         super().__init__()
         self.prepared_dir = Path(prepared_dir)
         self.batch_size = batch_size
         self.num_workers = num_workers
-        self.appearance, self.seed, self.inputs = appearance, seed, inputs
+        self.appearance, self.seed, self.inputs, self.height_dropout = appearance, seed, inputs, height_dropout
 
     def setup(self, stage: str | None = None) -> None:
-        self.train_set = MaskDataset(self.prepared_dir / "train", self.appearance, self.seed, self.inputs)
+        self.train_set = MaskDataset(
+            self.prepared_dir / "train", self.appearance, self.seed, self.inputs, self.height_dropout
+        )
         self.val_set = MaskDataset(self.prepared_dir / "val", inputs=self.inputs)
 
     def train_dataloader(self) -> DataLoader:
