@@ -37,7 +37,7 @@ METHODS = [
     ("whole-image detector (same detector, no mask)", "whole_image"),
     ("principal-axis heuristic, predicted masks", "heuristic"),
     ("principal-axis heuristic, true masks", "heuristic_gt_mask"),
-    ("Mask-GD without depth (its segmenter given none)", "maskgd_without_depth"),
+    ("Mask-GD without depth (a blank height channel)", "maskgd_without_depth"),
 ]
 # The paper's figures (RGB input; REFERENCE.md section 1), by the column they stand beside.
 PAPER = {
@@ -117,7 +117,7 @@ def render_table(metrics: dict, segment: dict) -> str:
     ]
     for label, method in METHODS:
         if not any(method in block for _, _, _, block in columns):
-            continue  # a row this run has no figure for (no segmenter that reads views without depth)
+            continue  # a row this run has no figure for (a colour-only segmenter has no "without depth" row)
         cells = []
         for kind, _, _, block in columns:
             if kind == "multi_object" and method == "whole_image":
@@ -234,6 +234,15 @@ def render_targets(metrics: dict, segment: dict, mask_label: dict) -> str:
                     "zero-shot Cornell frames: Mask-GD >= 70%, 10 points above the heuristic on its masks (issue 27)",
                     f"{with_interval(block, 'maskgd')} against {pct(heuristic)}",
                     ours >= 0.70 and ours >= heuristic + 0.10,
+                )
+            )
+        if "maskgd_without_depth" in block:
+            ours, colour = block["maskgd"], block["maskgd_without_depth"]
+            rows.append(
+                (
+                    f"zero-shot {name} frames without depth: within 10 points of Mask-GD with it (issue 27)",
+                    f"{with_interval(block, 'maskgd_without_depth')} against {pct(ours)}",
+                    ours - colour <= 0.10,
                 )
             )
     if "fps" in metrics:

@@ -12,11 +12,13 @@ import time
 import urllib.request
 from dataclasses import asdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import lightning as L
 import mlflow
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from torch import nn
@@ -31,7 +33,7 @@ from maskgd.models.detector import DetectorConfig, build_detector, decode_detect
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.pipeline import BUNDLE, PipelineError, crop_for_scale, parse_crop, parse_target
-from maskgd.serving import decode_image, encode_depth, encode_image, log_pipeline_model
+from maskgd.serving import MaskGDModel, decode_image, encode_depth, encode_image, log_pipeline_model
 from maskgd.tracking import GRASP, PIPELINE, register_pytorch_model, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.segmentation import SegmenterLitModule
@@ -353,6 +355,19 @@ def test_predict_command_gives_a_colour_camera_a_blank_height_only_when_asked(sy
     out = tmp_path / "grasps.json"
     assert cli(["predict", str(image), "--model", str(bundle), "--blank-height", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["images"][0]["width"] == 640
+
+
+def test_the_served_model_gives_a_blank_height_only_to_a_request_that_asks(tmp_path):
+    torch.manual_seed(0)
+    height_reading = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh"))
+    model = MaskGDModel()
+    bundle = Pipeline(height_reading, tiny_detector(), VIEW, 19).save(tmp_path / "pipeline")
+    model.load_context(SimpleNamespace(artifacts={"pipeline": str(bundle)}))
+    image = encode_image(scene([(320, 240, 40)]))
+    # Rows of one request: a field some leave out is NaN in the others.
+    rows = pd.DataFrame([{"image": image}, {"image": image, "blank_height": True}])
+    refused, answered = model.predict(None, rows)
+    assert "reads height above the table" in refused["error"] and answered["width"] == 640
 
 
 def free_port() -> int:

@@ -30,6 +30,7 @@ SIGNATURE = ModelSignature(
             ColSpec("string", "target", required=False),
             ColSpec("string", "depth", required=False),
             ColSpec("string", "crop", required=False),
+            ColSpec("boolean", "blank_height", required=False),  # a colour camera: see Pipeline.predict
         ]
     )
 )
@@ -86,6 +87,7 @@ class MaskGDModel(mlflow.pyfunc.PythonModel):
                     decode_image(depth, "depth") if isinstance(depth, str) and depth else None,
                     parse_target(row.get("target") or "all"),
                     crop=parse_crop(crop if isinstance(crop, str) else None),
+                    blank_height=row.get("blank_height") is True or row.get("blank_height") is np.True_,
                 )
                 answers.append(prediction.to_dict())
             except PipelineError as error:
