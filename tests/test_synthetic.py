@@ -181,6 +181,7 @@ def test_pens_are_thin_and_barely_raised_and_the_rest_stand_taller():
     assert max(widths) <= 14 * config.object_scale[1] / 0.83 and np.median(widths) < 14
 
 
+@pytest.mark.slow  # 13-15 s: 66 default frames generated; the small worlds of the default lane test the labels
 def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
     # Grasps off the centroid or off the principal axis: with the true mask, the heuristic (in the
     # frame's pixels, twice the views') fails most rings, mugs and U shapes, where every label is one

@@ -14,6 +14,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 # What each library reads at import: numpy's dispatch groups above its x86-64-v2 baseline, OpenCV's
 # dispatched extensions (its AVX-512 groups by their own names: disabling AVX2 leaves them on),
 # OpenBLAS's kernel set (Nehalem: SSE only). A name the CPU lacks only draws a warning.
@@ -74,6 +76,7 @@ def written(tmp_path, name, narrow):
     return json.loads(result.stdout.splitlines()[-1])
 
 
+@pytest.mark.slow  # 23-29 s: two worlds written in subprocesses, one with every library held to SSE
 def test_the_data_stages_write_the_same_bytes_on_narrower_vector_paths(tmp_path):
     """Fails where a CPU-dependent float32 path is left in: planted by hand, OpenCV's uint8 HSV
     conversion in the ``photo`` tables (as before issue 29) made ``tables/photo2`` differ, and float32
