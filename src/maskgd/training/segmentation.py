@@ -51,7 +51,7 @@ class MaskDataset(Dataset):
         self.appearance = AppearanceChanges(appearance, seed)
         if not 0.0 <= height_dropout <= 1.0:
             raise ValueError(f"height_dropout is a share of the views, 0-1: got {height_dropout}")
-        self.seed, self.height_dropout = seed, height_dropout
+        self.height_dropout = height_dropout
 
     def __len__(self) -> int:
         return len(self.images)
@@ -62,15 +62,17 @@ class MaskDataset(Dataset):
             image = torch.from_numpy(self.appearance(image.permute(1, 2, 0).numpy(), index)).permute(2, 0, 1)
         image = image.float() / 255.0
         if self.heights is not None:
-            image = torch.cat([image, self.heights[index] * (not self._height_dropped(index))])
+            height = torch.zeros_like(self.heights[index]) if self._height_dropped(index) else self.heights[index]
+            image = torch.cat([image, height])
         return image, self.masks[index].float()
 
     def _height_dropped(self, index: int) -> bool:
-        """Whether view ``index`` reads a blank height channel this epoch (the appearance changes' epoch),
-        seeded by ``(seed, epoch, index)`` as they are."""
+        """Whether view ``index`` reads a blank height channel this epoch, seeded by ``(seed, epoch,
+        index)`` as the appearance changes are (their seed and epoch)."""
         if not self.height_dropout:
             return False
-        draw = zlib.crc32(f"{self.seed}:{self.appearance.epoch}:{index}:height".encode()) / 2**32
+        seed, epoch = self.appearance.seed, self.appearance.epoch
+        draw = zlib.crc32(f"{seed}:{epoch}:{index}:height".encode()) / 2**32
         return draw < self.height_dropout
 
 
