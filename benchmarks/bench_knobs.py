@@ -13,18 +13,18 @@ must not read (the project's reported figures): the test views (the segmenter's 
 held-out family's views and, for the segmenter, each set of real frames of ``evaluate.real_frames``
 (there also the masks' share of the view, all a set without true masks gives). ``--augment
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
-changed (the project's other data is linked, not copied). ``--world DIR`` (``grasp``) scores the detector
-on a world of another seed too (``benchmarks/bench_turns.py`` makes one): 408 views of objects that
-are neither training nor test objects, where a choice may look; ``--real-validation`` (``grasp``) scores it on the
-validation objects' frames of each set of ``evaluate.real_frames`` with a grouping file (the frames kept
-apart from the reported ones), whitened by the project's segmenter, each frame's hit listed so that two
-runs can be paired, the heuristic on the same masks beside it; for ``segmenter``, Mask-GD there with
-the project's detector on the new segmenter's masks (and without depth, where it reads views without
-depth). Both score the weights of the last epoch
-(the stages keep the best validation epoch: the same one when validation rises to the end) in
-float32, and log nothing to MLflow.
+changed (the project's other data is linked, not copied). ``--world DIR`` scores the model on a world
+of another seed too (``benchmarks/bench_turns.py`` makes one): 406 views of objects that are neither
+training nor test objects, where a choice may look (the detector's top-1, the segmenter's mask IoU).
+``--real-validation`` scores the detector on the validation objects' frames of each set of
+``evaluate.real_frames`` with a grouping file (the frames kept apart from the reported ones), whitened
+by the project's segmenter, each frame's hit listed so that two runs can be paired, the heuristic on
+the same masks beside it; for ``segmenter``, Mask-GD there with the project's detector on the new
+segmenter's masks (and without depth, where it reads views without depth). Both score the weights of
+the last epoch (the stages keep the best validation epoch: the same one when validation rises to the
+end) in float32, and log nothing to MLflow.
 
-    python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1
+    python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1 --world /tmp/world1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S max_epochs=4 --world /tmp/world1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S appearance.hue=40 --real-validation
@@ -122,7 +122,13 @@ def trainer(max_epochs: int, settings: dict) -> L.Trainer:
 
 
 def segmenter_figures(
-    project: Path, params: dict, stage: dict, prepared: Path, with_test: bool, real_validation: bool
+    project: Path,
+    params: dict,
+    stage: dict,
+    prepared: Path,
+    world: Path | None,
+    with_test: bool,
+    real_validation: bool,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     inputs = stage["model"].get("inputs", "rgb")
@@ -148,6 +154,11 @@ def segmenter_figures(
         if part in TEST_PARTS:
             for record, iou in zip(records, ious, strict=True):
                 by_family.setdefault(families[record.sample_id], []).append(iou)
+    if world is not None:
+        world_prepared = world / "data/prepared" / yaml.safe_load((world / "params.yaml").read_text())["dataset"]
+        ious = {part: view_ious(predicted_part(read_part(world_prepared / part)[1], network)) for part in WORLD_PARTS}
+        figures["world"] = {part: round(float(np.mean(v)), 4) for part, v in ious.items()}
+        figures["world"]["all"] = round(float(np.mean(np.concatenate(list(ious.values())))), 4)
     if real_validation:
         # Mask-GD with the project's detector (one look, no opening check) on this segmenter's masks.
         detector = load_trained(GraspLitModule, project / "models/grasp").model.eval()
@@ -269,7 +280,7 @@ def main() -> None:
     parser.add_argument("-S", dest="settings", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--augment", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
-        "--world", type=Path, help="grasp: also score on this world's views (a bench_turns.py world of another seed)"
+        "--world", type=Path, help="also score on this world's views (a bench_turns.py world of another seed)"
     )
     parser.add_argument(
         "--variant", choices=sorted(VARIANTS), default="maskgd", help="grasp: which detector (the stage's variants)"
@@ -291,7 +302,9 @@ def main() -> None:
         source = remade_views(project, params, augmentation, Path(scratch)) if augmentation else project
         prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
         if args.stage == "segmenter":
-            figures = segmenter_figures(project, params, stage, prepared, args.with_test, args.real_validation)
+            figures = segmenter_figures(
+                project, params, stage, prepared, args.world, args.with_test, args.real_validation
+            )
         else:
             figures = grasp_figures(
                 project, params, stage, args.variant, prepared, segmented, args.world, args.with_test,
