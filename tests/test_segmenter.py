@@ -4,7 +4,6 @@ import mlflow
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 from torchvision.models import vgg11
 
 from maskgd.augment import AppearanceConfig
@@ -20,38 +19,11 @@ TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16]}
 
 
 @pytest.mark.parametrize("size", [(64, 64), (97, 131), (480, 640)])
-@pytest.mark.parametrize(("input_size", "refine_channels"), [(None, 0), (48, 0), (48, 4), (None, 4)])
-def test_forward_keeps_the_input_size(size, input_size, refine_channels):
-    model = Segmenter(SegmenterConfig(**TINY, input_size=input_size, refine_channels=refine_channels)).eval()
+@pytest.mark.parametrize("input_size", [None, 48])
+def test_forward_keeps_the_input_size(size, input_size):
+    model = Segmenter(SegmenterConfig(**TINY, input_size=input_size)).eval()
     with torch.no_grad():
         assert model(torch.rand(2, 3, *size)).shape == (2, 1, *size)
-
-
-def test_a_new_refiner_passes_the_reduced_logits_through_and_learns_the_full_size_detail():
-    torch.manual_seed(0)
-    reduced = Segmenter(SegmenterConfig(**TINY, input_size=32, inputs="rgbh")).eval()
-    refined = Segmenter(SegmenterConfig(**TINY, input_size=32, inputs="rgbh", refine_channels=4))
-    refined.load_state_dict(reduced.state_dict(), strict=False)
-    view = torch.rand(2, 4, 64, 64)
-    with torch.no_grad():
-        torch.testing.assert_close(refined.eval()(view), reduced(view))
-    # A bar one pixel wide, standing on the table: the reduced input blurs it, the refiner reads it.
-    view = torch.zeros(4, 4, 64, 64)
-    masks = torch.zeros(4, 1, 64, 64)
-    for i, column in enumerate((9, 22, 37, 50)):
-        view[i, 3, :, column] = masks[i, 0, :, column] = 1.0
-    with torch.no_grad():
-        blurred = reduced(view)
-    normalised = (view - refined.mean) / refined.std  # what the refiner reads inside the forward pass
-    optimiser = torch.optim.Adam(refined.refiner.parameters(), lr=0.05)
-    for _ in range(200):
-        optimiser.zero_grad()
-        F.binary_cross_entropy_with_logits(refined.refiner(normalised, blurred), masks).backward()
-        optimiser.step()
-    with torch.no_grad():
-        assert (refined.predict_masks(view) == masks[:, 0].bool()).all()
-    with pytest.raises(ValueError, match="refine_channels must be 0"):
-        SegmenterConfig(**TINY, refine_channels=-1)
 
 
 def test_paper_encoder_is_vgg16_with_four_downsamplings():

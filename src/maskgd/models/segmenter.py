@@ -5,8 +5,7 @@ its five convolution blocks: four down-samplings, the paper's. ``width`` scales 
 channels for a CPU-sized model; only ``width=1`` can take ImageNet weights. The decoder is the
 nested dense skip pathway of U-Net++: node ``X[i][j]`` sees every earlier node of its level and the
 up-sampled node below. With deep supervision every top node ``X[0][1..4]`` has a head and training
-averages their losses; prediction uses the last. ``refine_channels`` adds a small head that corrects
-the logits at the view's own size from the view, after a reduced ``input_size``.
+averages their losses; prediction uses the last.
 
 ``inputs``: ``rgb``, or ``rgbh`` with a fourth channel, the height above the table surface that a depth
 camera gives (:func:`maskgd.segment.height_channel`): the object stands on the table whatever the
@@ -41,10 +40,6 @@ class SegmenterConfig:
     pretrained: str = "none"
     input_size: int | None = None
     """Run at this size (longer side) and up-sample the logits back: a CPU-sized model's trade."""
-    refine_channels: int = 0
-    """Channels of a small head that corrects the logits at the view's own size from the view itself
-    (0: none): after a reduced ``input_size``, what the reduction lost of a thin part (a pen, a rack's
-    bar) is still there in the view."""
     inputs: str = "rgb"
     height_dropout: float = 0.0
     """``rgbh``: the share of training views that read a blank height channel (zeros), drawn anew each
@@ -61,8 +56,6 @@ class SegmenterConfig:
             raise ValueError(f"decoder_channels needs {LEVELS - 1} entries, one per level above the bottom")
         if self.pretrained not in ("none", "") and self.width != 1.0:
             raise ValueError("pretrained VGG weights need width 1.0")
-        if self.refine_channels < 0:
-            raise ValueError(f"refine_channels must be 0 (no refiner) or more, got {self.refine_channels}")
 
 
 class VGGEncoder(nn.Module):
@@ -126,26 +119,6 @@ class UNetPlusPlusDecoder(nn.Module):
         return [grid[0, j] for j in range(1, LEVELS)]
 
 
-class FullSizeRefiner(nn.Module):
-    """``logits + f([view, logits])`` at the view's own size: two 3x3 convolutions and a 1x1 that starts
-    at zero, so that a new refiner passes the up-sampled logits through unchanged."""
-
-    def __init__(self, in_channels: int, channels: int) -> None:
-        super().__init__()
-        self.body = nn.Sequential(
-            nn.Conv2d(in_channels + 1, channels, 3, padding=1),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(channels, channels, 3, padding=1),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(channels, 1, 1),
-        )
-        nn.init.zeros_(self.body[-1].weight)
-        nn.init.zeros_(self.body[-1].bias)
-
-    def forward(self, view: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
-        return logits + self.body(torch.cat([view, logits], dim=1))
-
-
 class Segmenter(nn.Module):
     """Binary object segmentation: 0-1 RGB (and the height channel, for ``rgbh``) in, one logit per
     pixel out (any input size)."""
@@ -166,7 +139,6 @@ class Segmenter(nn.Module):
         self.decoder = UNetPlusPlusDecoder(self.encoder.channels, config.decoder_channels)
         heads = LEVELS - 1 if config.deep_supervision else 1
         self.heads = nn.ModuleList(nn.Conv2d(self.decoder.out_channels, 1, 1) for _ in range(heads))
-        self.refiner = FullSizeRefiner(channels, config.refine_channels) if config.refine_channels else None
         # The height channel is already scaled (-1 to 1): only the colours get ImageNet's statistics.
         mean, std = (*IMAGENET_MEAN, 0.0)[:channels], (*IMAGENET_STD, 1.0)[:channels]
         self.register_buffer("mean", torch.tensor(mean).view(1, channels, 1, 1), persistent=False)
@@ -175,7 +147,7 @@ class Segmenter(nn.Module):
     def forward_all(self, images: torch.Tensor) -> list[torch.Tensor]:
         """Logits ``(B, 1, H, W)`` of every head (one, or four with deep supervision)."""
         size = images.shape[-2:]
-        view = x = (images - self.mean) / self.std
+        x = (images - self.mean) / self.std
         if self.config.input_size is not None:
             scale = self.config.input_size / max(size)
             x = F.interpolate(x, scale_factor=scale, mode="bilinear", align_corners=False, antialias=True)
@@ -187,8 +159,6 @@ class Segmenter(nn.Module):
         logits = [head(node)[..., :height, :width] for head, node in zip(self.heads, nodes, strict=True)]
         if (height, width) != tuple(size):
             logits = [F.interpolate(logit, size=size, mode="bilinear", align_corners=False) for logit in logits]
-        if self.refiner is not None:
-            logits = [self.refiner(view, logit) for logit in logits]
         return logits
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
