@@ -155,10 +155,7 @@ def segmenter_figures(
             for record, iou in zip(records, ious, strict=True):
                 by_family.setdefault(families[record.sample_id], []).append(iou)
     if world is not None:
-        world_prepared = world / "data/prepared" / yaml.safe_load((world / "params.yaml").read_text())["dataset"]
-        ious = {part: view_ious(predicted_part(read_part(world_prepared / part)[1], network)) for part in WORLD_PARTS}
-        figures["world"] = {part: round(float(np.mean(v)), 4) for part, v in ious.items()}
-        figures["world"]["all"] = round(float(np.mean(np.concatenate(list(ious.values())))), 4)
+        figures["world"] = world_ious(network, world)
     if real_validation:
         # Mask-GD with the project's detector (one look, no opening check) on this segmenter's masks.
         detector = load_trained(GraspLitModule, project / "models/grasp").model.eval()
@@ -176,6 +173,24 @@ def segmenter_figures(
             "mask_iou": mean_mask_iou(masks, data["true_masks"]) if "true_masks" in data else None,
             "mask_area_fraction": mask_area_fraction(masks),
         }
+    return figures
+
+
+def world_ious(network, world: Path) -> dict:
+    """The segmenter's mask IoU on each part of the other world, with each view's (its key, object and
+    IoU, for ``compare_knobs.py`` to pair), and on all of them."""
+    prepared = world / "data/prepared" / yaml.safe_load((world / "params.yaml").read_text())["dataset"]
+    figures: dict = {}
+    for part in WORLD_PARTS:
+        records, views = read_part(prepared / part)
+        ious = view_ious(predicted_part(views, network))
+        figures[part] = {
+            "mean_iou": round(float(np.mean(ious)), 4),
+            "views": len(records),
+            "per_view": [[r.key, r.object_id, round(iou, 4)] for r, iou in zip(records, ious, strict=True)],
+        }
+    every = [row[2] for part in figures.values() for row in part["per_view"]]
+    figures["all"] = {"mean_iou": round(float(np.mean(every)), 4), "views": len(every)}
     return figures
 
 
@@ -269,6 +284,7 @@ def views_accuracy(methods: Methods, row: str, params: dict, prepared: Path, par
             "right": int(np.sum(successes)),
             "views": len(records),
             "by_shape": right_by_shape(shapes, successes),
+            "per_view": [[r.key, r.object_id, bool(hit)] for r, hit in zip(records, successes, strict=True)],
         }
     return figures
 
