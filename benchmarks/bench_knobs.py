@@ -15,7 +15,9 @@ held-out family's views and, for the segmenter, each set of real frames of ``eva
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
 changed (the project's other data is linked, not copied). ``--world DIR`` scores the model on a world
 of another seed too (``benchmarks/bench_turns.py`` makes one): 406 views of objects that are neither
-training nor test objects, where a choice may look (the detector's top-1, the segmenter's mask IoU).
+training nor test objects, where a choice may look (the detector's top-1 on views whitened by their
+true masks and, for Mask-GD's, by the project's segmenter's; the segmenter's mask IoU), view by view
+for ``compare_knobs.py``.
 ``--real-validation`` scores the detector on the validation objects' frames of each set of
 ``evaluate.real_frames`` with a grouping file (the frames kept apart from the reported ones), whitened
 by the project's segmenter, each frame's hit listed so that two runs can be paired, the heuristic on
@@ -228,15 +230,20 @@ def grasp_figures(
     methods = Methods(bins, **{ROWS[views_row][0]: detector})
     parts = ("val", *TEST_PARTS) if with_test else ("val",)
     figures |= views_accuracy(methods, views_row, params, prepared, parts)
+    segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
     if world is not None:
         world_params = yaml.safe_load((world / "params.yaml").read_text())
         world_prepared = world / "data/prepared" / world_params["dataset"]
-        figures["world"] = views_accuracy(methods, views_row, world_params, world_prepared, WORLD_PARTS)
-        right = sum(int(f["right"]) for f in figures["world"].values())
-        views = sum(f["views"] for f in figures["world"].values())
-        figures["world"]["all"] = {"accuracy": round(right / views, 4), "views": views}
+        # Mask-GD's detector on the views whitened by their true masks, and by the project's segmenter's.
+        scorings = {"world": (views_row, None)} | (
+            {"world_predicted": (real_row, segmenter)} if variant == "maskgd" else {}
+        )
+        for name, (row, masks_by) in scorings.items():
+            figures[name] = views_accuracy(methods, row, world_params, world_prepared, WORLD_PARTS, masks_by)
+            right = sum(int(f["right"]) for f in figures[name].values())
+            views = sum(f["views"] for f in figures[name].values())
+            figures[name]["all"] = {"accuracy": round(right / views, 4), "views": views}
     if real_validation:
-        segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
         rows = (real_row, "heuristic")
         figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared)
     return figures
@@ -269,14 +276,14 @@ def real_validation_hits(
     return figures
 
 
-def views_accuracy(methods: Methods, row: str, params: dict, prepared: Path, parts) -> dict:
-    """Row ``row``'s top-1 accuracy on each part's views (Mask-GD's: whitened with their true masks),
-    per shape too."""
+def views_accuracy(methods: Methods, row: str, params: dict, prepared: Path, parts, segmenter=None) -> dict:
+    """Row ``row``'s top-1 accuracy on each part's views (Mask-GD's: whitened with their true masks, or
+    with ``segmenter``'s), per shape and per view too."""
     config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
     figures = {}
     for part in parts:
         records, views = read_part(prepared / part)
-        data = view_part(views)
+        data = view_part(views) if segmenter is None else predicted_part(views, segmenter)
         successes = image_successes(methods.predict(row, data), data["truths"])
         shapes = [make_object(config, int(r.object_id)).shape for r in records]
         figures[part] = {

@@ -4,8 +4,9 @@ world and on the same real validation frames, with an interval that resamples ob
 Give each setting's outputs in the same order of training seeds (``--base`` the default's, ``--other``
 the change's). The seeds are pooled view by view: a world view or a real frame counts once per seed, and
 the bootstrap resamples whole objects, so that an object's views in every seed stay together (an object,
-not a view or a seed, is what is independent). The figure is the detector's top-1 accuracy (``grasp``)
-or the segmenter's mask IoU on the world (``segmenter``), and Mask-GD's hits on the real frames.
+not a view or a seed, is what is independent). The figure is the detector's top-1 accuracy (``grasp``:
+on the world's views whitened with their true masks, and with the project's segmenter's) or the
+segmenter's mask IoU on the world (``segmenter``), and Mask-GD's hits on the real frames.
 
     python benchmarks/compare_knobs.py --base base_s0.json base_s1.json --other flip_s0.json flip_s1.json
 """
@@ -22,8 +23,8 @@ from common import context
 
 
 def paired_rows(base: list[dict], other: list[dict]) -> dict[str, tuple[list, list, list]]:
-    """Per measure (``world``, ``real:<set>``), the two settings' values on the same views and seeds,
-    and each view's object, from per-seed outputs of ``bench_knobs.py``."""
+    """Per measure (``world``, ``world_predicted``, ``real:<set>``), the two settings' values on the same
+    views and seeds, and each view's object, from per-seed outputs of ``bench_knobs.py``."""
     measures: dict[str, tuple[list, list, list]] = {}
     for seed, (first, second) in enumerate(zip(base, other, strict=True)):
         for name, (a, b) in _per_view(first["figures"], second["figures"]).items():
@@ -39,8 +40,9 @@ def paired_rows(base: list[dict], other: list[dict]) -> dict[str, tuple[list, li
 
 def _per_view(first: dict, second: dict) -> dict[str, tuple[dict, dict]]:
     views = {}
-    if all(_has_views(f.get("world")) for f in (first, second)):
-        views["world"] = tuple(_world(f["world"]) for f in (first, second))
+    for name in ("world", "world_predicted"):  # the detector's on true and on predicted masks
+        if all(_has_views(f.get(name)) for f in (first, second)):
+            views[name] = tuple(_world(f[name]) for f in (first, second))
     for name in first.get("real_validation", {}).keys() & second.get("real_validation", {}).keys():
         views[f"real:{name}"] = tuple(
             {frame: (obj, float(hit)) for frame, obj, hit in f["real_validation"][name]["per_frame"]}
