@@ -178,10 +178,16 @@ def segmenter_figures(
     return figures
 
 
+def read_world(world: Path) -> tuple[dict, Path]:
+    """The other world's params and its prepared views' folder."""
+    params = yaml.safe_load((world / "params.yaml").read_text())
+    return params, world / "data/prepared" / params["dataset"]
+
+
 def world_ious(network, world: Path) -> dict:
     """The segmenter's mask IoU on each part of the other world, with each view's (its key, object and
     IoU, for ``compare_knobs.py`` to pair), and on all of them."""
-    prepared = world / "data/prepared" / yaml.safe_load((world / "params.yaml").read_text())["dataset"]
+    _, prepared = read_world(world)
     figures: dict = {}
     for part in WORLD_PARTS:
         records, views = read_part(prepared / part)
@@ -230,10 +236,11 @@ def grasp_figures(
     methods = Methods(bins, **{ROWS[views_row][0]: detector})
     parts = ("val", *TEST_PARTS) if with_test else ("val",)
     figures |= views_accuracy(methods, views_row, params, prepared, parts)
-    segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
+    # The project's segmenter whitens the world's views for Mask-GD's detector and the real frames.
+    needs_segmenter = real_validation or (world is not None and variant == "maskgd")
+    segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval() if needs_segmenter else None
     if world is not None:
-        world_params = yaml.safe_load((world / "params.yaml").read_text())
-        world_prepared = world / "data/prepared" / world_params["dataset"]
+        world_params, world_prepared = read_world(world)
         # Mask-GD's detector on the views whitened by their true masks, and by the project's segmenter's.
         scorings = {"world": (views_row, None)} | (
             {"world_predicted": (real_row, segmenter)} if variant == "maskgd" else {}
