@@ -12,11 +12,14 @@ for which the top-1's opening and jaw are printed beside those of the labelled g
 that overlaps it most, and the frame's median labelled opening and jaw (view pixels).
 
 With ``--role validation`` a set with a grouping file is read for its validation objects instead
-(the frames kept apart for choices); with ``--opening-weights 0 0.2`` Mask-GD runs once per opening-check
-weight (the stage's other opening settings kept) and each weight's Mask-GD hits are put against the first
-weight's, frame by frame, with an interval that resamples objects.
+(the frames kept apart for choices). ``--opening-weights 0 0.2`` and ``--turns 1 4`` are test-time
+settings to compare: the methods run once per opening-check weight and quarter-turn count (each pair of
+them; the stage's own where one is not given), and each variant's hits are put against the first
+variant's, frame by frame, for Mask-GD and the whole-image detector, with an interval that resamples
+objects.
 
-    python benchmarks/bench_real_frames.py DIR [--set cornell] [--role validation] [--opening-weights 0 0.2]
+    python benchmarks/bench_real_frames.py DIR [--set cornell] [--role validation]
+    python benchmarks/bench_real_frames.py DIR --set cornell --role validation --opening-weights 0 0.2 --turns 1 4
 """
 
 from __future__ import annotations
@@ -102,19 +105,23 @@ def diagnose_set(frames: RealFrameSet, pipeline: Pipeline, methods: Methods) -> 
     }
 
 
-def opening_weights_compared(sets: dict[str, dict], weights: list[float]) -> dict:
-    """Per set, each weight's Mask-GD hits minus the first weight's on the same frames, resampling objects."""
+def variants_compared(sets: dict[str, dict], variants: list[str]) -> dict:
+    """Per set and method, each variant's hits minus the first variant's on the same frames, resampling
+    objects."""
     compared = {}
-    for name, by_weight in sets.items():
-        rows = {weight: report["per_frame"] for weight, report in by_weight.items()}
-        objects = [row["object"] for row in rows[weights[0]]]
-        first = [row["maskgd"]["hit"] for row in rows[weights[0]]]
+    for name, by_variant in sets.items():
+        first = by_variant[variants[0]]["per_frame"]
+        objects = [row["object"] for row in first]
         compared[name] = {}
-        for weight in weights[1:]:
-            difference, low, high = paired_difference([row["maskgd"]["hit"] for row in rows[weight]], first, objects)
-            compared[name][f"{weight} - {weights[0]}"] = {
-                "difference": round(difference, 4), "interval": [round(low, 4), round(high, 4)], "unit": "objects",
-            }  # fmt: skip
+        for variant in variants[1:]:
+            rows = by_variant[variant]["per_frame"]
+            for method in ("maskgd", "whole_image"):
+                difference, low, high = paired_difference(
+                    [row[method]["hit"] for row in rows], [row[method]["hit"] for row in first], objects
+                )
+                compared[name][f"{method}: {variant} - {variants[0]}"] = {
+                    "difference": round(difference, 4), "interval": [round(low, 4), round(high, 4)], "unit": "objects",
+                }  # fmt: skip
     return compared
 
 
@@ -124,46 +131,51 @@ def main() -> None:
     parser.add_argument("--set", dest="names", action="append", help="only this set of real frames (repeatable)")
     parser.add_argument("--role", help="read this role's objects of a set with a grouping file (validation, test)")
     parser.add_argument("--opening-weights", type=float, nargs="+", help="opening-check weights to compare")
+    parser.add_argument("--turns", type=int, nargs="+", help="quarter-turn counts (1-4) to compare")
     args = parser.parse_args()
     project = args.project.resolve()
     params = yaml.safe_load((project / "params.yaml").read_text())
     stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
     models = project / "models"
     weights = args.opening_weights or [stage["opening_check"]["weight"]]
-    pipelines = {
-        weight: Pipeline.from_checkpoints(
-            models / "segmenter",
-            models / "grasp",
-            turns=stage["turns"],
-            opening=OpeningCheckConfig(**(stage["opening_check"] | {"weight": weight})),
-        )
-        for weight in weights
-    }
-    whole = QuarterTurnEnsemble(load_trained(GraspLitModule, models / "grasp_whole_image").model, stage["turns"], bins)
+    turns = args.turns or [stage["turns"]]
+    variants = {}  # label -> (opening weight, turns); a label names only the settings compared
+    for weight in weights:
+        for turn in turns:
+            named = [f"weight={weight}"] if args.opening_weights else []
+            named += [f"turns={turn}"] if args.turns else []
+            variants[" ".join(named) or "stage"] = (weight, turn)
+    whole_image = load_trained(GraspLitModule, models / "grasp_whole_image").model
     # Relative paths are the evaluate stage's, which runs in the project.
     sets = [s for s in real_frame_sets(stage["real_frames"], project) if not args.names or s.name in args.names]
     if args.role:
         sets = [replace(s, role=args.role) if s.objects is not None else s for s in sets]
-    diagnosed = {
-        frames.name: {
-            weight: diagnose_set(frames, pipeline, Methods(bins, pipeline.detect, whole, stage["heuristic"]))
-            for weight, pipeline in pipelines.items()
-        }
-        for frames in sets
-    }
+    diagnosed = {frames.name: {} for frames in sets}
+    for label, (weight, turn) in variants.items():
+        pipeline = Pipeline.from_checkpoints(
+            models / "segmenter",
+            models / "grasp",
+            turns=turn,
+            opening=OpeningCheckConfig(**(stage["opening_check"] | {"weight": weight})),
+        )
+        methods = Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, turn, bins), stage["heuristic"])
+        for frames in sets:
+            diagnosed[frames.name][label] = diagnose_set(frames, pipeline, methods)
+    labels = list(variants)
     report = {
         "benchmark": "real-frame misses, zero-shot",
         **context(),
         "project": str(project),
         "role": args.role,
-        "view_size": pipelines[weights[0]].view.size,
+        "view_size": pipeline.view.size,
         "opening_weights": weights,
+        "turns": turns,
     }
-    if len(weights) == 1:
-        report["sets"] = {name: by_weight[weights[0]] for name, by_weight in diagnosed.items()}
+    if len(labels) == 1:
+        report["sets"] = {name: by_variant[labels[0]] for name, by_variant in diagnosed.items()}
     else:
-        report["sets"] = {name: {str(w): r for w, r in by_weight.items()} for name, by_weight in diagnosed.items()}
-        report["maskgd_against_first_weight"] = opening_weights_compared(diagnosed, weights)
+        report["sets"] = diagnosed
+        report["against_first_variant"] = variants_compared(diagnosed, labels)
     print(json.dumps(report, indent=1))
 
 
