@@ -16,8 +16,8 @@ key=value`` first re-makes the training views in a scratch folder with ``augment
 changed (the project's other data is linked, not copied). ``--world DIR`` scores the model on a world
 of another seed too (``benchmarks/bench_turns.py`` makes one): 406 views of objects that are neither
 training nor test objects, where a choice may look (the detector's top-1 on views whitened by their
-true masks and, for Mask-GD's, by the project's segmenter's; the segmenter's mask IoU), view by view
-for ``compare_knobs.py``.
+true masks and, for Mask-GD's, by the project's segmenter's; the segmenter's mask IoU, and the project's
+detector on the views whitened by its masks), view by view for ``compare_knobs.py``.
 ``--real-validation`` scores the detector on the validation objects' frames of each set of
 ``evaluate.real_frames`` with a grouping file (the frames kept apart from the reported ones), whitened
 by the project's segmenter, each frame's hit listed so that two runs can be paired, the heuristic on
@@ -156,12 +156,14 @@ def segmenter_figures(
         if part in TEST_PARTS:
             for record, iou in zip(records, ious, strict=True):
                 by_family.setdefault(families[record.sample_id], []).append(iou)
-    if world is not None:
-        figures["world"] = world_ious(network, world)
-    if real_validation:
-        # Mask-GD with the project's detector (one look, no opening check) on this segmenter's masks.
+    # Mask-GD with the project's detector (one look, no opening check) on this segmenter's masks.
+    if world is not None or real_validation:
         detector = load_trained(GraspLitModule, project / "models/grasp").model.eval()
         methods = Methods(params["train_grasp"]["model"]["angle_bins"], maskgd=detector)
+    if world is not None:
+        figures["world"] = world_ious(network, world)
+        figures["world_predicted"] = world_accuracy(methods, "maskgd", world, network)
+    if real_validation:
         rows = ("maskgd", "maskgd_without_depth", "heuristic")
         figures["real_validation"] = real_validation_hits(methods, rows, network, project, params, prepared)
     if not with_test:
@@ -240,16 +242,10 @@ def grasp_figures(
     needs_segmenter = real_validation or (world is not None and variant == "maskgd")
     segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval() if needs_segmenter else None
     if world is not None:
-        world_params, world_prepared = read_world(world)
         # Mask-GD's detector on the views whitened by their true masks, and by the project's segmenter's.
-        scorings = {"world": (views_row, None)} | (
-            {"world_predicted": (real_row, segmenter)} if variant == "maskgd" else {}
-        )
-        for name, (row, masks_by) in scorings.items():
-            figures[name] = views_accuracy(methods, row, world_params, world_prepared, WORLD_PARTS, masks_by)
-            right = sum(int(f["right"]) for f in figures[name].values())
-            views = sum(f["views"] for f in figures[name].values())
-            figures[name]["all"] = {"accuracy": round(right / views, 4), "views": views}
+        figures["world"] = world_accuracy(methods, views_row, world)
+        if variant == "maskgd":
+            figures["world_predicted"] = world_accuracy(methods, real_row, world, segmenter)
     if real_validation:
         rows = (real_row, "heuristic")
         figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared)
@@ -281,6 +277,15 @@ def real_validation_hits(
             ],
         }
     return figures
+
+
+def world_accuracy(methods: Methods, row: str, world: Path, segmenter=None) -> dict:
+    """Row ``row``'s top-1 accuracy on each part of the other world (:func:`views_accuracy`) and on all
+    of its views."""
+    world_params, world_prepared = read_world(world)
+    figures = views_accuracy(methods, row, world_params, world_prepared, WORLD_PARTS, segmenter)
+    right, views = sum(f["right"] for f in figures.values()), sum(f["views"] for f in figures.values())
+    return figures | {"all": {"accuracy": round(right / views, 4), "views": views}}
 
 
 def views_accuracy(methods: Methods, row: str, params: dict, prepared: Path, parts, segmenter=None) -> dict:

@@ -6,7 +6,8 @@ the change's). The seeds are pooled view by view: a world view or a real frame c
 the bootstrap resamples whole objects, so that an object's views in every seed stay together (an object,
 not a view or a seed, is what is independent). The figure is the detector's top-1 accuracy (``grasp``:
 on the world's views whitened with their true masks, and with the project's segmenter's) or the
-segmenter's mask IoU on the world (``segmenter``), and Mask-GD's hits on the real frames.
+segmenter's mask IoU on the world and the project's detector's top-1 on the world's views whitened by
+its masks (``segmenter``), and Mask-GD's hits on the real frames.
 
     python benchmarks/compare_knobs.py --base base_s0.json base_s1.json --other flip_s0.json flip_s1.json
 """
