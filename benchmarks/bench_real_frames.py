@@ -150,15 +150,19 @@ def main() -> None:
     sets = [s for s in real_frame_sets(stage["real_frames"], project) if not args.names or s.name in args.names]
     if args.role:
         sets = [replace(s, role=args.role) if s.objects is not None else s for s in sets]
-    diagnosed = {frames.name: {} for frames in sets}
-    for label, (weight, turn) in variants.items():
-        pipeline = Pipeline.from_checkpoints(
+    pipelines = {
+        label: Pipeline.from_checkpoints(
             models / "segmenter",
             models / "grasp",
             turns=turn,
             opening=OpeningCheckConfig(**(stage["opening_check"] | {"weight": weight})),
         )
-        methods = Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, turn, bins), stage["heuristic"])
+        for label, (weight, turn) in variants.items()
+    }
+    diagnosed = {frames.name: {} for frames in sets}
+    for label, pipeline in pipelines.items():
+        whole = QuarterTurnEnsemble(whole_image, pipeline.turns, bins)
+        methods = Methods(bins, pipeline.detect, whole, stage["heuristic"])
         for frames in sets:
             diagnosed[frames.name][label] = diagnose_set(frames, pipeline, methods)
     labels = list(variants)
@@ -167,7 +171,7 @@ def main() -> None:
         **context(),
         "project": str(project),
         "role": args.role,
-        "view_size": pipeline.view.size,
+        "view_size": pipelines[labels[0]].view.size,
         "opening_weights": weights,
         "turns": turns,
     }
