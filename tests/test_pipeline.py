@@ -70,6 +70,7 @@ def test_repro_reruns_only_what_changed(project):
     )
 
 
+@pytest.mark.slow  # 2-3 minutes: six stage processes of a few seconds' work and ten of imports each
 def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     for key, value in TINY_TRAINING.items():
         set_param(project, key, value)
@@ -206,7 +207,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
         images += sorted(JACQUARD_SAMPLES.rglob("*_RGB.png"))[:2]
     # The default segmenter reads height above the table: each frame's depth map beside it.
     depths = [p.with_name(p.name.replace("r.png", "d.tiff").replace("_RGB.png", "_perfect_depth.tiff")) for p in images]
-    # In this process (a fresh one pays 20 s of imports here); the slow lane runs the `maskgd` console script.
+    # In this process (a fresh one pays 20 s of imports here); the fine-tuning test runs the console script.
     predict = ["predict", *map(str, images), "--root", str(project), "--depth", *map(str, depths)]
     assert cli([*predict, "--out", str(tmp_path / "grasps.json"), "--overlay", str(tmp_path / "overlays")]) == 0
     answers = json.loads((tmp_path / "grasps.json").read_text())["images"]
