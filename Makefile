@@ -45,6 +45,7 @@ benchmarks: repro
 	python benchmarks/bench_detector_step.py
 	python benchmarks/bench_inference.py
 	python benchmarks/bench_predict.py --serve
+	python benchmarks/bench_suite.py
 	rm -rf $(BENCH_CLONE)
 	python benchmarks/bench_repro.py --keep $(BENCH_CLONE)
 	rm -rf $(BENCH_CLONE)-world1
