@@ -4,8 +4,9 @@ Clones the repository (committed files only) into a temporary folder and runs it
 test` (which first builds the clone's own virtual environment from the pinned packages, as a new machine
 must) and then `make test-slow`. Reports each lane's pytest figures (tests passed, failed and deselected,
 seconds, its slowest tests), the whole run's wall time with the set-up in it, its exit status, and the
-calibration figure before and after (the host's speed can move while it runs). Nothing else should run
-on the machine meanwhile: the figure is a time.
+calibration figure before and after (the host's speed can move while it runs). The clone sees the real
+frames of this checkout's ``../shared`` (the tests that read them are skipped, and counted, where it is
+absent). Nothing else should run on the machine meanwhile: the figure is a time.
 
     python benchmarks/bench_suite.py [--keep DIR] [--log FILE]
 """
@@ -25,6 +26,7 @@ from common import REPO, calibration_ms, context
 LANE = re.compile(r"^== lane \d of \d: (\S+ \S+)", re.MULTILINE)
 SUMMARY = re.compile(r"^=+ (.+) in ([\d.]+)s(?: \([\d:]+\))? =+$", re.MULTILINE)
 DURATION = re.compile(r"^([\d.]+)s (call|setup|teardown)\s+(\S+)$", re.MULTILINE)
+SHARED = REPO.parent / "shared"
 COUNT = re.compile(r"(\d+) (passed|failed|deselected|skipped|errors?)\b")
 
 
@@ -52,13 +54,18 @@ def lane_figures(log: str, slowest: int = 5) -> dict[str, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
+    parser.add_argument(
+        "--keep", type=Path, help="clone here and keep it (default: a temporary folder); tests read DIR/../shared"
+    )
     parser.add_argument("--log", type=Path, help="write the whole `.ci/run` log here")
     args = parser.parse_args()
     setting = context()  # before cloning: the commit is the one the clone gets
     with tempfile.TemporaryDirectory() as scratch:
         clone = args.keep or Path(scratch) / "maskgd"
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+        if not args.keep and SHARED.exists():
+            # The tests read the real frames from ../shared beside the checkout (skipped where absent).
+            (clone.parent / "shared").symlink_to(SHARED)
         start = time.perf_counter()
         ci = subprocess.run(
             [str(clone / ".ci/run")], cwd=clone, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
