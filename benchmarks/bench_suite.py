@@ -23,10 +23,10 @@ from pathlib import Path
 
 from common import REPO, calibration_ms, context
 
+SHARED = REPO.parent / "shared"
 LANE = re.compile(r"^== lane \d of \d: (\S+ \S+)", re.MULTILINE)
 SUMMARY = re.compile(r"^=+ (.+) in ([\d.]+)s(?: \([\d:]+\))? =+$", re.MULTILINE)
 DURATION = re.compile(r"^([\d.]+)s (call|setup|teardown)\s+(\S+)$", re.MULTILINE)
-SHARED = REPO.parent / "shared"
 COUNT = re.compile(r"(\d+) (passed|failed|deselected|skipped|errors?)\b")
 
 
