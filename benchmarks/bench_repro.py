@@ -1,9 +1,10 @@
 """The README's main job, timed: `dvc repro` of the default pipeline in a fresh clone of this commit.
 
-Clones the repository (committed files only) into a temporary folder, runs `dvc repro` there with
-this interpreter's environment, and reports each stage's wall time (from the moment DVC starts it to
-the next), the total, the accuracies the run reached, and the time of a second `dvc repro` (which
-must find nothing to do). Set-up (the virtual environment) is not counted: it is already there.
+Clones the repository (committed files only) into a temporary folder that sees this checkout's
+``../shared`` (so that the evaluate stage reads the real frames, as the committed run's does), runs
+`dvc repro` there with this interpreter's environment, and reports each stage's wall time (from the
+moment DVC starts it to the next), the total, the accuracies the run reached, and the time of a second
+`dvc repro` (which must find nothing to do). Set-up (the virtual environment) is not counted: it is already there.
 
     python benchmarks/bench_repro.py [--keep DIR]
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-from common import REPO, context, timed_dvc
+from common import context, fresh_clone, timed_dvc
 
 DATA_STAGES = ("download", "mask_label", "split", "augment")
 
@@ -39,13 +40,14 @@ def compare_data_stages(committed: dict | None, clone: Path) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
+    parser.add_argument(
+        "--keep", type=Path, help="clone here and keep it (default: a temporary folder); evaluate reads DIR/../shared"
+    )
     args = parser.parse_args()
     # Before cloning: the commit is the one the clone gets, even if the repository moves on meanwhile.
     setting = context()
     with tempfile.TemporaryDirectory() as scratch:
-        clone = args.keep or Path(scratch) / "maskgd"
-        subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+        clone = fresh_clone(args.keep or Path(scratch) / "maskgd")
         committed = clone / "dvc.lock"
         committed_lock = committed.read_text() if committed.exists() else None
         stages, total, _ = timed_dvc(clone, "repro")

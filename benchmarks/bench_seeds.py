@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import REPO, clone_env, context
+from common import clone_env, context, fresh_clone
 
 # (block of metrics/evaluate.json, method): the figures whose spread a reader needs.
 HEADLINE = [
@@ -74,8 +74,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         clone = args.clone
         if clone is None:
-            clone = Path(scratch) / "maskgd"
-            subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+            clone = fresh_clone(Path(scratch) / "maskgd")
             subprocess.run([sys.executable, "-m", "dvc", "repro"], cwd=clone, env=clone_env(clone), check=True)
         runs = [run_seed(clone, seed) for seed in args.seeds]
     print(

@@ -5,8 +5,8 @@ test` (which first builds the clone's own virtual environment from the pinned pa
 must) and then `make test-slow`. Reports each lane's pytest figures (tests passed, failed and deselected,
 seconds, its slowest tests), the whole run's wall time with the set-up in it, its exit status, and the
 calibration figure before and after (the host's speed can move while it runs). The clone sees the real
-frames of this checkout's ``../shared`` (the tests that read them are skipped, and counted, where it is
-absent). Nothing else should run on the machine meanwhile: the figure is a time.
+frames of this checkout's ``../shared``, linked beside it where none is there (the tests that read them
+are skipped, and counted, where it is absent). Nothing else should run on the machine meanwhile: the figure is a time.
 
     python benchmarks/bench_suite.py [--keep DIR] [--log FILE]
 """
@@ -21,9 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import REPO, calibration_ms, context
+from common import calibration_ms, context, fresh_clone
 
-SHARED = REPO.parent / "shared"
 LANE = re.compile(r"^== lane \d of \d: (\S+ \S+)", re.MULTILINE)
 SUMMARY = re.compile(r"^=+ (.+) in ([\d.]+)s(?: \([\d:]+\))? =+$", re.MULTILINE)
 DURATION = re.compile(r"^([\d.]+)s (call|setup|teardown)\s+(\S+)$", re.MULTILINE)
@@ -61,11 +60,7 @@ def main() -> None:
     args = parser.parse_args()
     setting = context()  # before cloning: the commit is the one the clone gets
     with tempfile.TemporaryDirectory() as scratch:
-        clone = args.keep or Path(scratch) / "maskgd"
-        subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
-        if not args.keep and SHARED.exists():
-            # The tests read the real frames from ../shared beside the checkout (skipped where absent).
-            (clone.parent / "shared").symlink_to(SHARED)
+        clone = fresh_clone(args.keep or Path(scratch) / "maskgd")
         start = time.perf_counter()
         ci = subprocess.run(
             [str(clone / ".ci/run")], cwd=clone, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

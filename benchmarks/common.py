@@ -16,6 +16,7 @@ import torch
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
 
 
 def _cpu_model() -> str:
@@ -42,6 +43,17 @@ def calibration_ms(repeats: int = 20) -> float:
             if i >= 3:
                 times.append(time.perf_counter() - start)
     return round(1000 * statistics.median(times), 1)
+
+
+def fresh_clone(destination: Path, see_shared: bool = True) -> Path:
+    """Clone this repository's committed files to ``destination``. With ``see_shared`` the clone sees this
+    checkout's ``../shared`` (the real frames the evaluate stage and the tests read there, and skip where
+    they are absent): linked beside it unless one is there already."""
+    subprocess.run(["git", "clone", "-q", str(REPO), str(destination)], check=True)
+    beside = destination.parent / "shared"
+    if see_shared and SHARED.exists() and not beside.exists():
+        beside.symlink_to(SHARED)
+    return destination
 
 
 def clone_env(clone: Path) -> dict[str, str]:
