@@ -37,7 +37,7 @@ METHODS = [
     ("whole-image detector (same detector, no mask)", "whole_image"),
     ("principal-axis heuristic, predicted masks", "heuristic"),
     ("principal-axis heuristic, true masks", "heuristic_gt_mask"),
-    ("Mask-GD without depth (a blank height channel)", "maskgd_without_depth"),
+    ("Mask-GD without depth (objects found by colour, `--colour-only`)", "maskgd_without_depth"),
 ]
 # The paper's figures (RGB input; REFERENCE.md section 1), by the column they stand beside.
 PAPER = {

@@ -80,13 +80,7 @@ def main() -> None:
         "val_accuracy": round(accuracy.accuracy, 4),
         "val_images": accuracy.total,
         "val_without_prediction": accuracy.without_prediction,
-        "epochs": result.epochs,
-        "train_seconds": round(result.seconds, 1),
-        "precision": result.precision,
-        "resumed": result.resumed,
-        "mlflow_run_id": result.run_id,
-        "registered_version": version.version,
-        "parent": parent.uri if parent else None,
+        **result.figures(version.version, parent.uri if parent else None),
     }
     write_json(f"metrics/train_grasp_{variant}.json", metrics)
     print(json.dumps(metrics, indent=2))

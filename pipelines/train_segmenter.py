@@ -62,13 +62,7 @@ def main() -> None:
     metrics = {
         "val_iou": round(float(iou.mean()), 4),
         "val_dice": round(float(dice.mean()), 4),
-        "epochs": result.epochs,
-        "train_seconds": round(result.seconds, 1),
-        "precision": result.precision,
-        "resumed": result.resumed,
-        "mlflow_run_id": result.run_id,
-        "registered_version": version.version,
-        "parent": parent.uri if parent else None,
+        **result.figures(version.version, parent.uri if parent else None),
     }
     write_json("metrics/train_segmenter.json", metrics)
     print(json.dumps(metrics, indent=2))

@@ -5,11 +5,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from maskgd.augment import ViewConfig, make_view
 from maskgd.data import read_cornell, read_jacquard
 from maskgd.data.labelme import read_labelme_mask
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
 from maskgd.grasp import Grasp
-from maskgd.masks import LabellerConfig, label_dataset, label_mask, label_quality, mask_iou
+from maskgd.masks import (
+    LabellerConfig,
+    central_object_mask,
+    label_dataset,
+    label_mask,
+    label_quality,
+    mask_iou,
+    target_mask,
+)
 
 
 def test_labeller_on_synthetic_scenes(synthetic_root):
@@ -113,3 +122,16 @@ def test_a_mask_that_covers_more_of_the_frame_than_max_area_has_no_confidence():
     label = label_mask(rgb, [grasp], depth)
     assert 0.11 < label.mask.mean() < 0.14 and label.confidence > 0.9
     assert label_mask(rgb, [grasp], depth, config=LabellerConfig(max_area=0.1)).confidence == 0.0
+
+
+def test_a_colour_cameras_object_is_found_by_colour_in_the_middle_of_its_view(synthetic_root):
+    """Without depth, GrabCut from the view's central square finds the object the frames centre on,
+    and nothing of the band around it; the same view gives the same mask again (GrabCut is seeded)."""
+    views = [make_view(s.rgb, None, s.mask, s.grasps, ViewConfig()) for s in read_cornell(synthetic_root)]
+    masks = [central_object_mask(view.image) for view in views]
+    assert np.mean([mask_iou(target_mask(m), view.mask) for m, view in zip(masks, views, strict=True)]) > 0.7
+    band = round(0.1 * ViewConfig().size)
+    inner = np.zeros(masks[0].shape, dtype=bool)
+    inner[band:-band, band:-band] = True
+    assert not any((mask & ~inner).any() for mask in masks)
+    np.testing.assert_array_equal(central_object_mask(views[0].image), masks[0])

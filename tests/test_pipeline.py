@@ -77,7 +77,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qam", "tiny training"], project)
     dvc(project, "repro", "evaluate")
     metrics = json.loads((project / "metrics/evaluate.json").read_text())
-    # The default segmenter reads height: each part also as a colour camera gives it (a blank height).
+    # The default segmenter reads height: each part also as a colour camera gives it (found by colour).
     methods = {"maskgd", "maskgd_gt_mask", "maskgd_without_depth", "whole_image", "heuristic", "heuristic_gt_mask"}
     assert metrics["background_shift"].pop("family") == "stone"
     for kind in ("image_wise", "object_wise", "pooled_test", "background_shift"):
@@ -133,8 +133,8 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     assert all(len(a.objects) == 1 for a in answers)  # the view is its one object: nothing whitened
     top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["whole_image"] == round(top1_accuracy(top, truths).accuracy, 4)
-    # The default pipeline given no depth map and asked for a blank height channel scores its own row.
-    answers = [deployed.predict(v.image, None, target="largest", crop=frame, blank_height=True) for v in views]
+    # The default pipeline given no depth map and asked for a colour camera's masks scores its own row.
+    answers = [deployed.predict(v.image, None, target="largest", crop=frame, colour_only=True) for v in views]
     top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["maskgd_without_depth"] == round(top1_accuracy(top, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0

@@ -136,8 +136,8 @@ def test_bad_input_is_refused_with_a_reason(pipeline):
         Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb)
     depth = np.full((480, 640), 0.7, np.float32)
     assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, depth).width == 640
-    # A colour camera's frame: asked for, a blank height channel; trained on blank heights too, by itself.
-    assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, blank_height=True).width == 640
+    # A colour camera's frame: asked for, the objects found by colour; trained on blank heights too, by itself.
+    assert Pipeline(height_reading, pipeline.detector, VIEW, 19).predict(rgb, colour_only=True).width == 640
     also_blank = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh", height_dropout=0.2))
     assert Pipeline(also_blank, pipeline.detector, VIEW, 19).predict(rgb).width == 640
     with pytest.raises(PipelineError, match="median is 700: depth is read in metres"):
@@ -345,7 +345,7 @@ def test_predict_command_refuses_a_missing_model_or_a_mismatched_depth(bundle, s
     assert cli([*command, "--depth-scale", "0.001"]) == 0  # 700 mm: 0.7 m, as a float TIFF would say
 
 
-def test_predict_command_gives_a_colour_camera_a_blank_height_only_when_asked(synthetic_root, tmp_path, capsys):
+def test_predict_command_finds_a_colour_cameras_objects_by_colour_only_when_asked(synthetic_root, tmp_path, capsys):
     torch.manual_seed(0)
     height_reading = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh"))
     bundle = Pipeline(height_reading, tiny_detector(), VIEW, 19).save(tmp_path / "pipeline")
@@ -353,11 +353,11 @@ def test_predict_command_gives_a_colour_camera_a_blank_height_only_when_asked(sy
     assert cli(["predict", str(image), "--model", str(bundle)]) == 1
     assert "reads height above the table: give the depth map too" in capsys.readouterr().err
     out = tmp_path / "grasps.json"
-    assert cli(["predict", str(image), "--model", str(bundle), "--blank-height", "--out", str(out)]) == 0
+    assert cli(["predict", str(image), "--model", str(bundle), "--colour-only", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["images"][0]["width"] == 640
 
 
-def test_the_served_model_gives_a_blank_height_only_to_a_request_that_asks(tmp_path):
+def test_the_served_model_finds_objects_by_colour_only_for_a_request_that_asks(tmp_path):
     torch.manual_seed(0)
     height_reading = Segmenter(SegmenterConfig(**TINY_SEGMENTER, inputs="rgbh"))
     model = MaskGDModel()
@@ -365,7 +365,7 @@ def test_the_served_model_gives_a_blank_height_only_to_a_request_that_asks(tmp_p
     model.load_context(SimpleNamespace(artifacts={"pipeline": str(bundle)}))
     image = encode_image(scene([(320, 240, 40)]))
     # Rows of one request: a field some leave out is NaN in the others.
-    rows = pd.DataFrame([{"image": image}, {"image": image, "blank_height": True}])
+    rows = pd.DataFrame([{"image": image}, {"image": image, "colour_only": True}])
     refused, answered = model.predict(None, rows)
     assert "reads height above the table" in refused["error"] and answered["width"] == 640
 

@@ -165,9 +165,9 @@ def test_a_height_reading_segmenter_adds_mask_gd_as_a_colour_camera_runs_it(corn
     methods = Methods(19, pipeline.detect, tiny_detector(), {"opening": 25, "jaw": 12})
     (frames,) = real_frame_sets([cornell_set | {"role": "test"}])
     part = load_real_frames(frames, VIEW, segmenter)
-    # The frames as the deployed pipeline whitens them when it is given no depth map: a blank height.
+    # The frames as the deployed pipeline whitens them for a colour camera: the objects found by colour.
     for image, whitened in zip(part["images"], part["whitened_without_depth"], strict=True):
-        (mask,) = predict_masks(segmenter, [image], blank_height=True)
+        (mask,) = predict_masks(segmenter, [image], colour_only=True)
         np.testing.assert_array_equal(whitened, whiten(image, target_mask(mask)))
     block = score_real_frames(methods, frames, pipeline, seed=0)
     assert {"maskgd", "maskgd_without_depth", "whole_image", "heuristic"} <= set(block)

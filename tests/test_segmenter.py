@@ -7,7 +7,7 @@ import torch
 from torchvision.models import vgg11
 
 from maskgd.augment import AppearanceConfig
-from maskgd.masks import whiten
+from maskgd.masks import central_object_mask, whiten
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.models.weights import WeightsError
 from maskgd.segment import height_channel, predict_masks, segmenter_input
@@ -87,7 +87,18 @@ def test_a_height_reading_segmenter_takes_four_channels_and_imagenet_weights_for
     assert segmenter_input(model, image, np.full((32, 32), 0.7, np.float32)).shape == (4, 32, 32)
     with pytest.raises(ValueError, match="needs the depth image"):
         segmenter_input(model, image, None)
-    assert (segmenter_input(model, image, None, blank_height=True)[3] == 0).all()  # asked for: a blank height
+
+
+def test_colour_only_masks_come_from_a_colour_reading_segmenter_or_else_from_grabcut():
+    torch.manual_seed(0)
+    images = [np.random.default_rng(i).integers(0, 255, (32, 32, 3), dtype=np.uint8) for i in range(2)]
+    depths = [np.full((32, 32), 0.7, np.float32)] * 2
+    height_reading = Segmenter(SegmenterConfig(**TINY, inputs="rgbh")).eval()
+    for got, image in zip(predict_masks(height_reading, images, depths, colour_only=True), images, strict=True):
+        np.testing.assert_array_equal(got, central_object_mask(image))  # the depth is not read
+    colours = Segmenter(SegmenterConfig(**TINY)).eval()
+    for got, own in zip(predict_masks(colours, images, colour_only=True), predict_masks(colours, images), strict=True):
+        np.testing.assert_array_equal(got, own)
 
 
 def test_a_segmenter_trained_on_blank_heights_reads_a_view_without_depth_as_one():

@@ -92,7 +92,7 @@ def _predict(args: argparse.Namespace) -> int:
         try:
             rgb = read_rgb(image_path)
             depth = read_depth(args.depth[number], args.depth_scale) if args.depth else None
-            prediction = pipeline.predict(rgb, depth, target, args.top_k, crop, args.blank_height)
+            prediction = pipeline.predict(rgb, depth, target, args.top_k, crop, args.colour_only)
         except (DatasetError, PipelineError) as error:
             message = str(error) if str(image_path) in str(error) else f"{image_path}: {error}"
             print(f"maskgd predict: {message}", file=sys.stderr)
@@ -160,9 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="metres per unit of integer depth images (a camera's 16-bit PNG: 0.001 for millimetres)",
     )
     predict.add_argument(
-        "--blank-height",
+        "--colour-only",
         action="store_true",
-        help="without --depth: give a height-reading segmenter a blank height channel (a colour camera; weaker)",
+        help="a colour camera (no --depth): find the objects by colour in the view's middle (weaker than with depth)",
     )
     predict.add_argument(
         "--model",

@@ -192,17 +192,18 @@ class Pipeline:
         target: Target = "all",
         top_k: int = 5,
         crop: Framing | None = None,
-        blank_height: bool = False,
+        colour_only: bool = False,
     ) -> Prediction:
         """Objects and grasps in an ``(H, W, 3)`` uint8 RGB image of any size (``depth`` in metres,
         the same size, needed for RGD models and for a segmenter that reads height, unless it was
-        trained to read views without depth too or ``blank_height`` gives it a blank height channel:
-        a colour camera's way, weaker); ``crop`` frames another camera (see the module)."""
+        trained to read views without depth too); ``crop`` frames another camera (see the module).
+        ``colour_only``: a colour camera's way, the objects found from the colours alone (for a
+        height-reading segmenter, GrabCut on the view's middle; weaker than with depth)."""
         rgb = _check_image(rgb, depth, self.view)
-        if depth is None and not (blank_height or reads_without_depth(self.segmenter)):
+        if depth is None and not (colour_only or reads_without_depth(self.segmenter)):
             raise PipelineError(
                 "this segmenter reads height above the table: give the depth map too (a camera without depth: "
-                f"a blank height channel, --blank-height, or models:/{PIPELINE_RGB_ONLY}@champion)"
+                f"the objects found by colour, --colour-only, or models:/{PIPELINE_RGB_ONLY}@champion)"
             )
         height, width = rgb.shape[:2]
         if isinstance(crop, int | np.integer) and crop > min(height, width):
@@ -212,7 +213,7 @@ class Pipeline:
             image, view_depth, (left, top, side) = view_image(rgb, depth, self.view, crop)
         except ValueError as error:
             raise PipelineError(str(error)) from None
-        mask = predict_masks(self.segmenter, [image], [view_depth], blank_height=blank_height)[0]
+        mask = predict_masks(self.segmenter, [image], [view_depth], colour_only=colour_only)[0]
         scale = side / self.view.size
         view_masks = object_masks(mask, self.min_object_area)
         frame_masks = [_to_frame(m, (height, width), (left, top, side)) for m in view_masks]

@@ -10,7 +10,7 @@ import torch
 
 from maskgd.data.images import to_tensor, write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
-from maskgd.masks import mask_iou, target_mask, whiten
+from maskgd.masks import central_object_mask, mask_iou, target_mask, whiten
 from maskgd.models.segmenter import Segmenter
 from maskgd.table import table_height
 
@@ -35,18 +35,15 @@ def reads_without_depth(model: torch.nn.Module) -> bool:
     return not reads_height(model) or model.config.height_dropout > 0
 
 
-def segmenter_input(
-    model: torch.nn.Module, image: np.ndarray, depth: np.ndarray | None, blank_height: bool = False
-) -> torch.Tensor:
+def segmenter_input(model: torch.nn.Module, image: np.ndarray, depth: np.ndarray | None) -> torch.Tensor:
     """The ``(C, H, W)`` tensor ``model`` reads for a view: its colours, and the height channel where
     the model takes it, from the view's depth. Without depth a height-reading model is refused, unless
-    it was trained on blank height channels or ``blank_height`` asks for one anyway (zeros: a flat
-    table, all that is left for a colour camera)."""
+    it was trained on blank height channels too (zeros: a flat table)."""
     colours = to_tensor(image)
     if not reads_height(model):
         return colours
     if depth is None:
-        if not (blank_height or reads_without_depth(model)):
+        if not reads_without_depth(model):
             raise ValueError("this segmenter reads height above the table: it needs the depth image")
         return torch.cat([colours, torch.zeros((1, *colours.shape[1:]))])
     return torch.cat([colours, torch.from_numpy(height_channel(depth))[None]])
@@ -58,16 +55,23 @@ def predict_masks(
     images: list[np.ndarray],
     depths: list[np.ndarray | None] | None = None,
     batch_size: int = 16,
-    blank_height: bool = False,
+    colour_only: bool = False,
 ) -> list[np.ndarray]:
-    """Boolean masks for uint8 views of one size (with their depth, for a model that reads height; see
-    :func:`segmenter_input` for ``blank_height``), ``batch_size`` at a time."""
+    """Boolean masks for uint8 views of one size (with their depth, for a model that reads height),
+    ``batch_size`` at a time. ``colour_only``: masks from the colours alone, a colour camera's (no
+    depth read): a segmenter that needs the height channel gives way to GrabCut on the view's middle
+    (:func:`maskgd.masks.central_object_mask`), which finds new objects far better than the segmenter
+    given a blank height channel (``docs/predict.md``)."""
+    if colour_only:
+        if not reads_without_depth(model):
+            return [central_object_mask(image) for image in images]
+        depths = None
     model.eval()
     depths = depths if depths is not None else [None] * len(images)
     masks = []
     for start in range(0, len(images), batch_size):
         pairs = zip(images[start : start + batch_size], depths[start : start + batch_size], strict=True)
-        batch = torch.stack([segmenter_input(model, image, depth, blank_height) for image, depth in pairs])
+        batch = torch.stack([segmenter_input(model, image, depth) for image, depth in pairs])
         masks.extend(model.predict_masks(batch).numpy())
     return masks
 

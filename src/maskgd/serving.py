@@ -2,8 +2,9 @@
 
 Served with ``mlflow models serve -m models:/maskgd@champion --env-manager local``, it answers
 ``POST /invocations`` with ``{"dataframe_records": [{"image": <base64 PNG or JPEG>, "target": "all",
-"depth": <base64 TIFF, optional>, "crop": "SIDE" or "LEFT,TOP,SIDE", optional}]}`` (``crop`` frames a
-camera other than the training one, as ``maskgd predict --crop``); each row's answer is
+"depth": <base64 TIFF, optional>, "crop": "SIDE" or "LEFT,TOP,SIDE", optional, "colour_only": true for a
+colour camera, optional}]}`` (``crop`` frames a camera other than the training one, as ``maskgd predict
+--crop``, and ``colour_only`` is ``--colour-only``); each row's answer is
 :meth:`maskgd.prediction.Prediction.to_dict`, or ``{"error": ...}`` for a row that cannot be read (the
 other rows are still answered).
 """
@@ -30,7 +31,7 @@ SIGNATURE = ModelSignature(
             ColSpec("string", "target", required=False),
             ColSpec("string", "depth", required=False),
             ColSpec("string", "crop", required=False),
-            ColSpec("boolean", "blank_height", required=False),  # a colour camera: see Pipeline.predict
+            ColSpec("boolean", "colour_only", required=False),  # a colour camera: see Pipeline.predict
         ]
     )
 )
@@ -87,7 +88,7 @@ class MaskGDModel(mlflow.pyfunc.PythonModel):
                     decode_image(depth, "depth") if isinstance(depth, str) and depth else None,
                     parse_target(row.get("target") or "all"),
                     crop=parse_crop(crop if isinstance(crop, str) else None),
-                    blank_height=row.get("blank_height") is True or row.get("blank_height") is np.True_,
+                    colour_only=row.get("colour_only") is True or row.get("colour_only") is np.True_,
                 )
                 answers.append(prediction.to_dict())
             except PipelineError as error:

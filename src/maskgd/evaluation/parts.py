@@ -5,7 +5,7 @@ grasps), ``images``, ``depths``, where the views have true masks ``true_masks`` 
 :func:`maskgd.masks.target_mask`) and ``whitened`` (the views whitened with those). A prepared test
 part adds its ``records``, a set of real frames its ``object_ids``, ``sample_ids`` and the frames it
 ``skipped``; given a height-reading segmenter, ``whitened_without_depth``: the views whitened as they
-would be for a colour camera, the segmenter given a blank height channel.
+would be for a colour camera (GrabCut on the view's middle in the segmenter's place).
 """
 
 from __future__ import annotations
@@ -62,11 +62,11 @@ def predicted_part(views: Sequence[View], segmenter: Segmenter) -> dict[str, lis
 
 def without_depth(segmenter: Segmenter, images: Sequence[np.ndarray]) -> dict[str, list]:
     """For a height-reading segmenter, ``whitened_without_depth``: ``images`` whitened as for a colour
-    camera, the segmenter given a blank height channel (nothing for a colour-only segmenter, whose
-    ``whitened`` views are these already)."""
+    camera (:func:`maskgd.segment.predict_masks` with ``colour_only``; nothing for a colour-only
+    segmenter, whose ``whitened`` views are these already)."""
     if not reads_height(segmenter):
         return {}
-    masks = predict_masks(segmenter, list(images), blank_height=True)
+    masks = predict_masks(segmenter, list(images), colour_only=True)
     return {"whitened_without_depth": [whiten(i, target_mask(m)) for i, m in zip(images, masks, strict=True)]}
 
 

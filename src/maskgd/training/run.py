@@ -84,6 +84,20 @@ class FitResult:
     precision: str
     is_global_zero: bool = True
 
+    def figures(self, registered_version: int, parent: str | None) -> dict:
+        """What a training stage's metrics say of its fit, after its own validation figures: epochs,
+        seconds, precision, whether it resumed, its MLflow run, the version it registered and the
+        parent it started from (None: from scratch)."""
+        return {
+            "epochs": self.epochs,
+            "train_seconds": round(self.seconds, 1),
+            "precision": self.precision,
+            "resumed": self.resumed,
+            "mlflow_run_id": self.run_id,
+            "registered_version": registered_version,
+            "parent": parent,
+        }
+
 
 def fingerprint(settings: dict) -> str:
     return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
