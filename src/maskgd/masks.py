@@ -83,18 +83,18 @@ def target_mask(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> np.ndarray
     return objects[0] if objects else np.zeros(mask.shape, dtype=bool)
 
 
-def central_object_mask(image: np.ndarray, margin: float = 0.1, iterations: int = 5) -> np.ndarray:
+def central_object_mask(image: np.ndarray, margin: float = 0.1, work_size: int = 96) -> np.ndarray:
     """The object in the middle of a view, by colour alone: GrabCut started from the view's central
-    square, a band of ``margin`` of its side all round taken as table. What a colour camera's view gets
-    in place of a segmenter that reads height: the views frame the work area with the objects in its
-    middle, as the training views, Cornell's and Jacquard's frames do (a distractor inside the square
-    is found too; the largest object is the target)."""
+    square, a band of ``margin`` of its side all round taken as table, run on the view scaled to
+    ``work_size`` (a quarter of the time at full size, for as good a grasp). What a colour camera's view
+    gets in place of a segmenter that reads height: the views frame the work area with the objects in
+    its middle, as the training views, Cornell's and Jacquard's frames do (a distractor inside the
+    square is found too; the largest object is the target)."""
     height, width = image.shape[:2]
     band = round(margin * min(height, width))
     labels = np.full((height, width), cv2.GC_BGD, dtype=np.uint8)
     labels[band : height - band, band : width - band] = cv2.GC_PR_FGD
-    config = LabellerConfig(grabcut_iterations=iterations, work_size=max(height, width))
-    return _grabcut(image, labels, np.ones((height, width), dtype=bool), config)
+    return _grabcut(image, labels, np.ones((height, width), dtype=bool), LabellerConfig(work_size=work_size))
 
 
 def whiten(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
