@@ -161,8 +161,10 @@ def segmenter_figures(
         detector = load_trained(GraspLitModule, project / "models/grasp").model.eval()
         methods = Methods(params["train_grasp"]["model"]["angle_bins"], maskgd=detector)
     if world is not None:
-        figures["world"] = world_ious(network, world)
-        figures["world_predicted"] = world_accuracy(methods, "maskgd", world, network)
+        world_params, world_prepared = read_world(world)
+        parts = read_parts(world_prepared, WORLD_PARTS, network)  # the masks predicted once, for both
+        figures["world"] = world_ious(parts)
+        figures["world_predicted"] = world_accuracy(methods, "maskgd", world_params, parts)
     if real_validation:
         rows = ("maskgd", "maskgd_without_depth", "heuristic")
         figures["real_validation"] = real_validation_hits(methods, rows, network, project, params, prepared)
@@ -186,14 +188,22 @@ def read_world(world: Path) -> tuple[dict, Path]:
     return params, world / "data/prepared" / params["dataset"]
 
 
-def world_ious(network, world: Path) -> dict:
-    """The segmenter's mask IoU on each part of the other world, with each view's (its key, object and
-    IoU, for ``compare_knobs.py`` to pair), and on all of them."""
-    _, prepared = read_world(world)
+def read_parts(prepared: Path, names, segmenter=None) -> dict[str, tuple[list, dict]]:
+    """Each named part's records and its views as a part to score (:func:`view_part`; with ``segmenter``'s
+    masks predicted here)."""
+    loaded = {}
+    for name in names:
+        records, views = read_part(prepared / name)
+        loaded[name] = (records, view_part(views) if segmenter is None else predicted_part(views, segmenter))
+    return loaded
+
+
+def world_ious(parts: dict[str, tuple[list, dict]]) -> dict:
+    """The segmenter's mask IoU on each part of the other world (:func:`read_parts` with its masks), with
+    each view's (its key, object and IoU, for ``compare_knobs.py`` to pair), and on all of them."""
     figures: dict = {}
-    for part in WORLD_PARTS:
-        records, views = read_part(prepared / part)
-        ious = view_ious(predicted_part(views, network))
+    for part, (records, data) in parts.items():
+        ious = view_ious(data)
         figures[part] = {
             "mean_iou": round(float(np.mean(ious)), 4),
             "views": len(records),
@@ -237,15 +247,17 @@ def grasp_figures(
     figures: dict = {"fit_seconds": round(seconds, 1)}
     methods = Methods(bins, **{ROWS[views_row][0]: detector})
     parts = ("val", *TEST_PARTS) if with_test else ("val",)
-    figures |= views_accuracy(methods, views_row, params, prepared, parts)
+    figures |= views_accuracy(methods, views_row, params, read_parts(prepared, parts))
     # The project's segmenter whitens the world's views for Mask-GD's detector and the real frames.
     needs_segmenter = real_validation or (world is not None and variant == "maskgd")
     segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval() if needs_segmenter else None
     if world is not None:
         # Mask-GD's detector on the views whitened by their true masks, and by the project's segmenter's.
-        figures["world"] = world_accuracy(methods, views_row, world)
+        world_params, world_prepared = read_world(world)
+        figures["world"] = world_accuracy(methods, views_row, world_params, read_parts(world_prepared, WORLD_PARTS))
         if variant == "maskgd":
-            figures["world_predicted"] = world_accuracy(methods, real_row, world, segmenter)
+            parts = read_parts(world_prepared, WORLD_PARTS, segmenter)
+            figures["world_predicted"] = world_accuracy(methods, real_row, world_params, parts)
     if real_validation:
         rows = (real_row, "heuristic")
         figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared)
@@ -279,23 +291,20 @@ def real_validation_hits(
     return figures
 
 
-def world_accuracy(methods: Methods, row: str, world: Path, segmenter=None) -> dict:
+def world_accuracy(methods: Methods, row: str, world_params: dict, parts: dict[str, tuple[list, dict]]) -> dict:
     """Row ``row``'s top-1 accuracy on each part of the other world (:func:`views_accuracy`) and on all
     of its views."""
-    world_params, world_prepared = read_world(world)
-    figures = views_accuracy(methods, row, world_params, world_prepared, WORLD_PARTS, segmenter)
+    figures = views_accuracy(methods, row, world_params, parts)
     right, views = sum(f["right"] for f in figures.values()), sum(f["views"] for f in figures.values())
     return figures | {"all": {"accuracy": round(right / views, 4), "views": views}}
 
 
-def views_accuracy(methods: Methods, row: str, params: dict, prepared: Path, parts, segmenter=None) -> dict:
-    """Row ``row``'s top-1 accuracy on each part's views (Mask-GD's: whitened with their true masks, or
-    with ``segmenter``'s), per shape and per view too."""
+def views_accuracy(methods: Methods, row: str, params: dict, parts: dict[str, tuple[list, dict]]) -> dict:
+    """Row ``row``'s top-1 accuracy on each of :func:`read_parts`' parts (Mask-GD's: views whitened with
+    their true masks, or with the segmenter's), per shape and per view too."""
     config = SyntheticConfig(**params["datasets"][params["dataset"]]["synthetic"])
     figures = {}
-    for part in parts:
-        records, views = read_part(prepared / part)
-        data = view_part(views) if segmenter is None else predicted_part(views, segmenter)
+    for part, (records, data) in parts.items():
         successes = image_successes(methods.predict(row, data), data["truths"])
         shapes = [make_object(config, int(r.object_id)).shape for r in records]
         figures[part] = {
