@@ -5,7 +5,8 @@ are read and framed as its evaluate stage reads them, and each method's top-1 is
 labelled grasps: Mask-GD with the segmenter's and with the true masks (the opening check as the stage
 sets it), the whole-image detector and the principal-axis heuristic on the true masks; a set without
 true masks (Cornell's official frames) has the heuristic on the predicted masks instead and no
-true-mask rows. A miss is put down to one cause:
+true-mask rows. For a height-reading segmenter, Mask-GD as a colour camera runs it too (``--colour-only``:
+its objects found by colour). A miss is put down to one cause:
 `no grasp`; `angle` (the labelled grasps that overlap the top-1 by more than the Jaccard threshold are
 all beyond the angle, or none is within it); or `overlap` (those within the angle overlap it too little),
 for which the top-1's opening and jaw are printed beside those of the labelled grasp within the angle
@@ -75,7 +76,9 @@ WITHOUT_TRUE_MASKS = ("maskgd", "whole_image", "heuristic")
 def diagnose_set(frames: RealFrameSet, pipeline: Pipeline, methods: Methods) -> dict:
     """Each frame of a set, each row's hit or miss and its cause, and the misses summed up."""
     data = load_real_frames(frames, pipeline.view, pipeline.segmenter)
-    predictions = methods.predict_all(data, WITH_TRUE_MASKS if "true_masks" in data else WITHOUT_TRUE_MASKS)
+    names = WITH_TRUE_MASKS if "true_masks" in data else WITHOUT_TRUE_MASKS
+    colour_camera = ("maskgd_without_depth",) if "whitened_without_depth" in data else ()
+    predictions = methods.predict_all(data, names + colour_camera)
     rows = []
     for i, truths in enumerate(data["truths"]):
         array = as_array(truths)
