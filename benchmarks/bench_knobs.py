@@ -256,8 +256,8 @@ def grasp_figures(
         world_params, world_prepared = read_world(world)
         figures["world"] = world_accuracy(methods, views_row, world_params, read_parts(world_prepared, WORLD_PARTS))
         if variant == "maskgd":
-            parts = read_parts(world_prepared, WORLD_PARTS, segmenter)
-            figures["world_predicted"] = world_accuracy(methods, real_row, world_params, parts)
+            segmented = read_parts(world_prepared, WORLD_PARTS, segmenter)
+            figures["world_predicted"] = world_accuracy(methods, real_row, world_params, segmented)
     if real_validation:
         rows = (real_row, "heuristic")
         figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared)

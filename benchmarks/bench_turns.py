@@ -32,7 +32,7 @@ from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
-from common import REPO, clone_env, context
+from common import clone_env, context, fresh_clone
 
 PARTS = ("val", "test_image_wise", "test_object_wise", "background_shift")
 PROPOSALS = (30, 10, 5)
@@ -45,7 +45,7 @@ def make_world(world: Path, seed: int) -> Path:
     prepared = world / "data" / "prepared" / "synthetic"
     if (prepared / "view.json").exists():
         return prepared
-    subprocess.run(["git", "clone", "-q", str(REPO), str(world)], check=True)
+    fresh_clone(world, see_shared=False)  # only its data stages run: no real frames read
     params = yaml.safe_load((world / "params.yaml").read_text())
     params["datasets"]["synthetic"]["synthetic"]["seed"] = seed
     (world / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
