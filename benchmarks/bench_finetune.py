@@ -21,6 +21,8 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
@@ -28,7 +30,7 @@ import yaml
 from maskgd.registry import CHAMPION
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
 
-from common import REPO, context, timed_dvc
+from common import REPO, clone_env, context, timed_dvc
 
 PROFILE = REPO / "profiles" / "finetune.yaml"
 RUNS = ("from_scratch", "fine_tuned")
@@ -80,6 +82,30 @@ def results_of(project: Path, stages: dict, total: float) -> dict:
     }
 
 
+@contextmanager
+def workspace_kept(project: Path):
+    """Run experiments in ``project`` and leave it as it was: its tracked files (a `bench_repro.py --keep`
+    clone's run is its uncommitted dvc.lock and metrics), the outputs that dvc.lock names, and the
+    registry's aliases (an experiment's evaluate stage promotes its versions), so that a later
+    benchmark on it reads its own models and starts from its own champions."""
+    # A commit object of the tracked changes, the workspace untouched; empty where there are none.
+    snapshot = subprocess.run(["git", "stash", "create"], cwd=project, check=True, capture_output=True, text=True)
+    client = use_store(project)
+    names = [model.name for model in client.search_registered_models()]
+    aliases = {name: client.get_registered_model(name).aliases for name in names}  # searches leave them out
+    try:
+        yield
+    finally:
+        subprocess.run(["git", "checkout", "-q", snapshot.stdout.strip() or "HEAD", "--", "."], cwd=project, check=True)
+        dvc = [sys.executable, "-m", "dvc", "checkout", "-q", "--force"]
+        subprocess.run(dvc, cwd=project, env=clone_env(project), check=True)
+        for name, kept in aliases.items():
+            for alias in set(client.get_registered_model(name).aliases) - set(kept):
+                client.delete_registered_model_alias(name, alias)
+            for alias, version in kept.items():
+                client.set_registered_model_alias(name, alias, str(version))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("project", type=Path, help="a project where the default dvc repro has run")
@@ -95,16 +121,18 @@ def main() -> None:
         "fine_tuned": {key: f"models:/{name}/{pinned[name]}" for key, name in INIT_FROM.items()},
     }
     results = {}
-    for name in arguments.runs:
-        # Each experiment starts from the committed workspace, not from the previous one's changes.
-        subprocess.run(["git", "checkout", "-q", "--", "."], cwd=project, check=True)
-        settings = profile_settings(changes | runs[name])
-        stages, total, _ = timed_dvc(project, "exp", "run", "-n", f"bench-{name}", *profile_arguments(settings))
-        results[name] = results_of(project, stages, total)
-    dataset = profile_settings(changes)["dataset"]
-    split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
-    results["frames"] = {"train": split["train"], "val": split["val"], "test": split["test"]}
-    subprocess.run(["git", "checkout", "-q", "--", "."], cwd=project, check=True)
+    with workspace_kept(project):
+        for name in arguments.runs:
+            # Each experiment starts from the committed workspace, not from the previous one's changes.
+            subprocess.run(["git", "checkout", "-q", "--", "."], cwd=project, check=True)
+            settings = profile_settings(changes | runs[name])
+            # -f: a second benchmark on the clone replaces its experiments of the same name.
+            command = ("exp", "run", "-f", "-n", f"bench-{name}", *profile_arguments(settings))
+            stages, total, _ = timed_dvc(project, *command)
+            results[name] = results_of(project, stages, total)
+        dataset = profile_settings(changes)["dataset"]
+        split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
+        results["frames"] = {"train": split["train"], "val": split["val"], "test": split["test"]}
     report = {"benchmark": f"fine-tuning on {dataset}", **context(), "changes": changes, "parents": pinned}
     report["results"] = results
     print(json.dumps(report, indent=2))

@@ -1,14 +1,19 @@
-"""The benchmarks' own helpers: the fresh clone they time in, and the figures they read off a CI log."""
+"""The benchmarks' own helpers: the fresh clone they time in, the figures they read off a CI log, and the
+clone they leave after experiments."""
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from maskgd.tracking import use_store
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
+import bench_finetune  # noqa: E402
 import bench_suite  # noqa: E402
 import common  # noqa: E402
 
@@ -59,3 +64,39 @@ def test_each_lane_of_a_ci_log_gives_its_counts_seconds_and_slowest_tests():
         "slowest": ["36.70s call tests/test_pipeline.py::test_resume", "23.90s call tests/test_predict.py::test_serve"],
     }
     assert lanes["make test-slow"] == {"finished": False}  # a lane cut off before pytest's summary
+
+
+def _run(cwd: Path, *command: str) -> None:
+    subprocess.run(command, cwd=cwd, check=True, capture_output=True, env=common.clone_env(cwd))
+
+
+def test_fine_tuning_experiments_leave_the_clone_as_its_own_run_left_it(tmp_path):
+    """A `bench_repro.py --keep` clone's run is uncommitted: its tracked files, the outputs they name and
+    its champions come back after the experiments, which check the committed files out, write outputs
+    of their own and promote their versions."""
+    dvc, git = (sys.executable, "-m", "dvc"), ("git", "-c", "user.name=t", "-c", "user.email=t@t")
+    _run(tmp_path, *git, "init", "-q")
+    _run(tmp_path, *dvc, "init", "-q")
+    data = tmp_path / "data.txt"
+    data.write_text("committed")
+    _run(tmp_path, *dvc, "add", "-q", "data.txt")
+    _run(tmp_path, *git, "add", "-A")
+    _run(tmp_path, *git, "commit", "-q", "-m", "committed")
+    data.write_text("the clone's run")
+    _run(tmp_path, *dvc, "add", "-q", "data.txt")
+    run_record = (tmp_path / "data.txt.dvc").read_text()
+    client = use_store(tmp_path)
+    client.create_registered_model("maskgd-grasp")
+    for _ in range(2):
+        client.create_model_version("maskgd-grasp", source=(tmp_path / "model").as_uri())
+    client.set_registered_model_alias("maskgd-grasp", "champion", "1")
+    with bench_finetune.workspace_kept(tmp_path):
+        _run(tmp_path, *git, "checkout", "-q", "--", ".")
+        data.write_text("an experiment")
+        _run(tmp_path, *dvc, "add", "-q", "data.txt")
+        client.set_registered_model_alias("maskgd-grasp", "champion", "2")
+        client.set_registered_model_alias("maskgd-grasp", "challenger", "2")
+    assert (tmp_path / "data.txt.dvc").read_text() == run_record
+    assert data.read_text() == "the clone's run"
+    aliases = client.get_registered_model("maskgd-grasp").aliases
+    assert {alias: str(version) for alias, version in aliases.items()} == {"champion": "1"}
