@@ -97,6 +97,7 @@ def workspace_kept(project: Path):
         yield
     finally:
         subprocess.run(["git", "checkout", "-q", snapshot.stdout.strip() or "HEAD", "--", "."], cwd=project, check=True)
+        subprocess.run(["git", "reset", "-q"], cwd=project, check=True)  # checked out from a commit: unstaged again
         dvc = [sys.executable, "-m", "dvc", "checkout", "-q", "--force"]
         subprocess.run(dvc, cwd=project, env=clone_env(project), check=True)
         for name, kept in aliases.items():

@@ -98,5 +98,7 @@ def test_fine_tuning_experiments_leave_the_clone_as_its_own_run_left_it(tmp_path
         client.set_registered_model_alias("maskgd-grasp", "challenger", "2")
     assert (tmp_path / "data.txt.dvc").read_text() == run_record
     assert data.read_text() == "the clone's run"
+    status = subprocess.run(["git", "status", "--porcelain"], cwd=tmp_path, capture_output=True, text=True).stdout
+    assert " M data.txt.dvc" in status.splitlines()  # uncommitted, as the run left it
     aliases = client.get_registered_model("maskgd-grasp").aliases
     assert {alias: str(version) for alias, version in aliases.items()} == {"champion": "1"}
