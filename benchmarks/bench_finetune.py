@@ -6,7 +6,9 @@ views, epochs and learning rates) twice as `dvc exp run`: once with every `init_
 (and nothing frozen), once from the versions the champions point to when the benchmark starts (pinned, so
 that the first run's promotions cannot move them). It reports each run's wall time and stages, the
 held-out accuracies with the frame counts and intervals, the segmenter's IoU on the test frames, the
-lineage the fine-tuned versions carry, and which frames trained, validated and tested.
+lineage the fine-tuned versions carry, which frames trained, validated and tested, and (``zero_shot``)
+the clone's own models on the same held-out frames, scored as the evaluate stage scores real frames.
+The clone is left as it was found: its files, models and registry aliases.
 
     python benchmarks/bench_finetune.py DIR
     python benchmarks/bench_finetune.py DIR --set dataset=cornell_frames --set split.protocol=object_wise \
@@ -22,13 +24,22 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
 
+from maskgd.data import read_dataset
+from maskgd.data.grouping import group_objects
+from maskgd.evaluation import Methods, RealFrameSet, score_real_frames
+from maskgd.models.opening import OpeningCheckConfig
+from maskgd.models.turns import QuarterTurnEnsemble
+from maskgd.pipeline import Pipeline
 from maskgd.registry import CHAMPION
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
+from maskgd.training.grasping import GraspLitModule
+from maskgd.training.run import load_trained
 
 from common import REPO, clone_env, context, timed_dvc
 
@@ -54,20 +65,53 @@ def profile_arguments(settings: dict) -> list[str]:
     return [f"-S{key}={value if isinstance(value, str) else json.dumps(value)}" for key, value in settings.items()]
 
 
+def rows_of(block: dict) -> dict:
+    """An evaluation block's frame count and each method's accuracy, frames right and interval."""
+    return {
+        "images": block["images"],
+        **{
+            method: {"accuracy": block[method], "right": round(block[method] * block["images"]), "ci95": ci}
+            for method, ci in block["ci95"].items()
+        },
+    }
+
+
+def zero_shot(project: Path, settings: dict, test_ids: list[str], scratch: Path) -> dict:
+    """The clone's own models (a `bench_repro.py --keep` clone's: the champions the experiments start
+    from) on the experiments' held-out frames, zero-shot, read and scored as the evaluate stage reads
+    and scores a set of real frames: the column to read the fine-tuned figures against."""
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    source = params["datasets"][settings["dataset"]]
+    dataset = read_dataset(project / source["path"], source["format"])
+    if source.get("objects"):
+        dataset = group_objects(dataset, project / source["objects"])
+    # The held-out frames as a grouping file's test role: the other frames are left out.
+    held_out = set(test_ids)
+    grouping = scratch / "held_out_frames.csv"
+    grouping.write_text(
+        "image_id,object,role\n"
+        + "".join(
+            f"{e.sample_id},{e.object_id},{'test' if e.sample_id in held_out else 'validation'}\n"
+            for e in dataset.entries
+        )
+    )
+    frames = RealFrameSet("held_out", project / source["path"], source["format"], source["crop"], grouping, "test")
+    stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
+    models = project / "models"
+    opening = OpeningCheckConfig(**stage["opening_check"])
+    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=stage["turns"], opening=opening)
+    whole_image = load_trained(GraspLitModule, models / "grasp_whole_image").model
+    methods = Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, stage["turns"], bins), stage["heuristic"])
+    return rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
+
+
 def results_of(project: Path, stages: dict, total: float) -> dict:
     evaluation = json.loads((project / "metrics/evaluate.json").read_text())
     tests = {}
     for kind in ("image_wise", "object_wise", "pooled_test"):
         if kind not in evaluation:  # a split with one test part (protocol object_wise) has no other
             continue
-        block = evaluation[kind]
-        tests[kind] = {
-            "images": block["images"],
-            **{
-                method: {"accuracy": block[method], "right": round(block[method] * block["images"]), "ci95": ci}
-                for method, ci in block["ci95"].items()
-            },
-        }
+        tests[kind] = rows_of(evaluation[kind])
     trainings = {
         name: json.loads((project / f"metrics/{name}.json").read_text())
         for name in ("train_segmenter", "train_grasp_maskgd", "train_grasp_whole_image")
@@ -134,6 +178,9 @@ def main() -> None:
         dataset = profile_settings(changes)["dataset"]
         split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
         results["frames"] = {"train": split["train"], "val": split["val"], "test": split["test"]}
+    with tempfile.TemporaryDirectory() as scratch:
+        test_ids = [frame for frames in split["test"].values() for frame in frames]
+        results["zero_shot"] = zero_shot(project, profile_settings(changes), test_ids, Path(scratch))
     report = {"benchmark": f"fine-tuning on {dataset}", **context(), "changes": changes, "parents": pinned}
     report["results"] = results
     print(json.dumps(report, indent=2))
