@@ -32,15 +32,13 @@ import yaml
 
 from maskgd.data import read_dataset
 from maskgd.data.grouping import group_objects
-from maskgd.evaluation import Methods, RealFrameSet, score_real_frames
-from maskgd.models.opening import OpeningCheckConfig
-from maskgd.models.turns import QuarterTurnEnsemble
-from maskgd.pipeline import Pipeline
+from maskgd.evaluation import RealFrameSet, score_real_frames
 from maskgd.registry import CHAMPION
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 
+from bench_real_frames import stage_methods
 from common import REPO, clone_env, context, timed_dvc
 
 PROFILE = REPO / "profiles" / "finetune.yaml"
@@ -98,10 +96,8 @@ def zero_shot(project: Path, settings: dict, test_ids: list[str], scratch: Path)
     frames = RealFrameSet("held_out", project / source["path"], source["format"], source["crop"], grouping, "test")
     stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
     models = project / "models"
-    opening = OpeningCheckConfig(**stage["opening_check"])
-    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=stage["turns"], opening=opening)
     whole_image = load_trained(GraspLitModule, models / "grasp_whole_image").model
-    methods = Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, stage["turns"], bins), stage["heuristic"])
+    pipeline, methods = stage_methods(models, stage, bins, whole_image)
     return rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
 
 

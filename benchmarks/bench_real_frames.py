@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from torch import nn
 
 from maskgd.evaluation import Methods, RealFrameSet, load_real_frames, real_frame_sets
 from maskgd.grasp import Grasp, angle_difference, as_array
@@ -71,6 +72,18 @@ def diagnose(prediction: Grasp | None, truths: list[Grasp]) -> dict:
 # nothing), and on one without.
 WITH_TRUE_MASKS = ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic_gt_mask")
 WITHOUT_TRUE_MASKS = ("maskgd", "whole_image", "heuristic")
+
+
+def stage_methods(
+    models: Path, stage: dict, bins: int, whole_image: nn.Module, weight: float | None = None, turns: int | None = None
+) -> tuple[Pipeline, Methods]:
+    """Mask-GD's pipeline from a project's ``models`` and the evaluate stage's method table around it, as
+    ``stage`` (its ``params.yaml`` block) sets them, or with another opening-check ``weight`` or count
+    of quarter ``turns``."""
+    turns = stage["turns"] if turns is None else turns
+    opening = OpeningCheckConfig(**(stage["opening_check"] | ({} if weight is None else {"weight": weight})))
+    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=turns, opening=opening)
+    return pipeline, Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, turns, bins), stage["heuristic"])
 
 
 def diagnose_set(frames: RealFrameSet, pipeline: Pipeline, methods: Methods) -> dict:
@@ -153,19 +166,9 @@ def main() -> None:
     sets = [s for s in real_frame_sets(stage["real_frames"], project) if not args.names or s.name in args.names]
     if args.role:
         sets = [replace(s, role=args.role) if s.objects is not None else s for s in sets]
-    pipelines = {
-        label: Pipeline.from_checkpoints(
-            models / "segmenter",
-            models / "grasp",
-            turns=turn,
-            opening=OpeningCheckConfig(**(stage["opening_check"] | {"weight": weight})),
-        )
-        for label, (weight, turn) in variants.items()
-    }
+    pipelines = {label: stage_methods(models, stage, bins, whole_image, *chosen) for label, chosen in variants.items()}
     diagnosed = {frames.name: {} for frames in sets}
-    for label, pipeline in pipelines.items():
-        whole = QuarterTurnEnsemble(whole_image, pipeline.turns, bins)
-        methods = Methods(bins, pipeline.detect, whole, stage["heuristic"])
+    for label, (pipeline, methods) in pipelines.items():
         for frames in sets:
             diagnosed[frames.name][label] = diagnose_set(frames, pipeline, methods)
     labels = list(variants)
@@ -174,7 +177,7 @@ def main() -> None:
         **context(),
         "project": str(project),
         "role": args.role,
-        "view_size": pipelines[labels[0]].view.size,
+        "view_size": pipelines[labels[0]][0].view.size,
         "opening_weights": weights,
         "turns": turns,
     }
