@@ -117,6 +117,10 @@ def results_of(project: Path, stages: dict, total: float) -> dict:
         "stage_seconds": stages,
         "fit_seconds": {name: metrics["train_seconds"] for name, metrics in trainings.items()},
         "parents": {name: metrics.get("parent") for name, metrics in trainings.items()},
+        "validation": {
+            name: {key: metrics.get(key) for key in ("val_iou", "val_accuracy", "parent_val_score", "kept_parent")}
+            for name, metrics in trainings.items()
+        },
         "segmentation_iou_test": evaluation["segmentation_iou"],
         "tests": tests,
     }

@@ -6,7 +6,8 @@ the original views: the "traditional" baseline of the paper's Table III.
 
 With ``init_from.<variant>`` (resolved by the resolve_parents stage) a detector starts from the
 parent's weights, the backbone frozen for the first ``freeze_epochs``, and the run and the
-registered version name the parent.
+registered version name the parent; the parent's own weights are kept unless an epoch beats them on
+validation (``kept_parent`` in the metrics).
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ def main() -> None:
         make_logger=lambda run_id: make_logger(ROOT, registered, f"{name}-{variant}", tags, run_id),
         val_check_interval=stage["val_check_interval"],
         callbacks=(FreezeFirstEpochs("model.backbone", stage["freeze_epochs"]),),
+        start_competes=parent is not None,
     )
     if not result.is_global_zero:  # DDP: the other ranks only train
         return

@@ -1,7 +1,8 @@
 """Stage train_segmenter: U-Net++ on the prepared training views, tracked and registered in MLflow.
 
 With ``init_from`` (resolved by the resolve_parents stage) it starts from the parent's weights, the
-encoder frozen for the first ``freeze_epochs``, and the run and the registered version name the parent.
+encoder frozen for the first ``freeze_epochs``, and the run and the registered version name the parent;
+the parent's own weights are kept unless an epoch beats them on validation (``kept_parent``).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ def main() -> None:
         monitor="val/iou",
         make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
         callbacks=(FreezeFirstEpochs("model.encoder", stage["freeze_epochs"]),),
+        start_competes=parent is not None,
     )
     if not result.is_global_zero:  # DDP: the other ranks only train
         return

@@ -17,7 +17,7 @@ from maskgd.models.weights import WeightsError, apply_weights
 from maskgd.registry import CHAMPION, describe, promote
 from maskgd.tracking import SEGMENTER, experiment_id, register_pytorch_model, use_store
 from maskgd.training.parents import load_parent, parent_state
-from maskgd.training.run import FreezeFirstEpochs
+from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
 TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16], "input_size": 48}
@@ -141,3 +141,27 @@ def test_a_frozen_part_waits_for_its_epoch(prepared_root):
     first, second = snapshots.taken
     assert not moved(first, start, "encoder.") and moved(first, start, "decoder.")
     assert moved(second, first, "encoder.")  # thawed: it trains with the rest, in the same optimizer
+
+
+@pytest.mark.parametrize("mode, kept", [("min", False), ("max", True)])
+def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(prepared_root, tmp_path, mode, kept):
+    # Training lowers the validation loss from these random weights: monitored for its minimum an epoch
+    # beats the start; monitored for its maximum (as though lower were worse) none does.
+    module = tiny_segmenter(seed=0)
+    start = {name: p.detach().clone() for name, p in module.model.state_dict().items()}
+    result = fit(
+        module,
+        SegmentationDataModule(prepared_root, batch_size=6),
+        tmp_path,
+        settings={"mode": mode},
+        trainer_config=TrainerConfig(),
+        max_epochs=1,
+        monitor="val/loss",
+        mode=mode,
+        start_competes=True,
+    )
+    chosen = load_trained(SegmenterLitModule, tmp_path).model.state_dict()
+    assert result.kept_start is kept and result.best_checkpoint == tmp_path / "best.ckpt"
+    assert all(torch.equal(chosen[k], start[k]) for k in start) is kept
+    assert result.start_score == pytest.approx(validation_loss(tiny_segmenter(seed=0), prepared_root))
+    assert result.figures(2, "models:/x/1")["kept_parent"] is kept and not (tmp_path / "start.ckpt").exists()

@@ -1,7 +1,8 @@
 """Fitting a LightningModule the project's way: resumable checkpoints, Lightning's strategies, MLflow.
 
 Checkpoints go to a stage's checkpoint folder: ``best.ckpt`` (by the monitored validation metric)
-and ``last.ckpt``. A run interrupted part-way resumes from ``last.ckpt`` when the folder's
+and ``last.ckpt``. A fine-tuning validates its parent first and ``best.ckpt`` holds the parent's
+weights unless an epoch beats them. A run interrupted part-way resumes from ``last.ckpt`` when the folder's
 ``fingerprint.json`` says it was made with the same settings and data, continuing the same MLflow
 run; otherwise the folder is cleared and training starts afresh. A checkpoint that cannot be read
 (half-written when the process died) is set aside as ``*.corrupt`` with a warning, never deleted.
@@ -28,6 +29,7 @@ from lightning.pytorch.utilities import rank_zero_only
 
 log = logging.getLogger(__name__)
 FINGERPRINT = "fingerprint.json"
+START = "start.ckpt"
 
 
 # oneDNN's instruction sets below AVX512_CORE_BF16: capped to one of them (ONEDNN_MAX_CPU_ISA), its
@@ -74,7 +76,9 @@ class TrainerConfig:
 @dataclass(frozen=True)
 class FitResult:
     """``is_global_zero``: this process is rank 0 (under DDP every rank returns from :func:`fit`;
-    only rank 0 should register models and write outputs)."""
+    only rank 0 should register models and write outputs). ``start_score``: the monitored figure of
+    the starting weights, when they competed (None otherwise); ``kept_start``: no epoch beat them, so
+    ``best_checkpoint`` holds them."""
 
     best_checkpoint: Path
     run_id: str | None
@@ -83,6 +87,8 @@ class FitResult:
     epochs: int
     precision: str
     is_global_zero: bool = True
+    start_score: float | None = None
+    kept_start: bool = False
 
     def figures(self, registered_version: int, parent: str | None) -> dict:
         """What a training stage's metrics say of its fit, after its own validation figures: epochs,
@@ -96,6 +102,8 @@ class FitResult:
             "mlflow_run_id": self.run_id,
             "registered_version": registered_version,
             "parent": parent,
+            "parent_val_score": None if self.start_score is None else round(self.start_score, 4),
+            "kept_parent": self.kept_start,
         }
 
 
@@ -250,12 +258,16 @@ def fit(
     mode: str = "max",
     make_logger: Callable[[str | None], MLFlowLogger] | None = None,
     callbacks: tuple[Callback, ...] = (),
+    start_competes: bool = False,
     **trainer_kwargs,
 ) -> FitResult:
     """Fit ``module``, resuming where an interrupted identical run stopped.
 
     ``make_logger(run_id)`` builds the MLflow logger, continuing ``run_id`` when resuming (None: a
-    new run); without it nothing is logged. ``callbacks`` join the checkpointing ones.
+    new run); without it nothing is logged. ``callbacks`` join the checkpointing ones. With
+    ``start_competes`` (a fine-tuning: ``module`` holds its parent's weights) the starting weights are
+    validated first and are the result unless an epoch's validation beats them, so that a fine-tuning
+    on a few frames cannot hand back a model worse on its own validation frames than where it began.
     """
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
     trainer_config = trainer_config.on_this_machine()
@@ -286,13 +298,38 @@ def fit(
         **trainer_kwargs,
     )
     start = time.perf_counter()
+    start_score = None
+    if start_competes:
+        # Validation outside fitting saves no checkpoint, so the start is saved by hand.
+        start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0][monitor])
+        trainer.save_checkpoint(checkpoint_dir / START)
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
+    best_checkpoint = Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt")
+    kept_start = start_score is not None and not _beats(checkpoint.best_model_score, start_score, mode)
+    if start_competes and rank_zero:
+        # The chosen weights are best.ckpt, the file every later stage reads.
+        if kept_start:
+            best_checkpoint = (checkpoint_dir / START).replace(checkpoint_dir / "best.ckpt")
+        else:
+            (checkpoint_dir / START).unlink()
     return FitResult(
-        best_checkpoint=Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt"),
+        best_checkpoint=best_checkpoint,
         run_id=run_id,
         resumed=resume_from is not None,
         seconds=time.perf_counter() - start,
         epochs=trainer.current_epoch,
         precision=trainer_config.precision,
         is_global_zero=trainer.is_global_zero,
+        start_score=start_score,
+        kept_start=kept_start,
     )
+
+
+def _beats(score: torch.Tensor | None, start_score: float, mode: str) -> bool:
+    """Whether a monitored ``score`` is strictly better than the start's (a tie keeps the start; a
+    start without a finite score is beaten by any epoch that has one)."""
+    if score is None or not torch.isfinite(score):
+        return False
+    if not np.isfinite(start_score):
+        return True
+    return float(score) > start_score if mode == "max" else float(score) < start_score
