@@ -165,3 +165,24 @@ def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(p
     assert all(torch.equal(chosen[k], start[k]) for k in start) is kept
     assert result.start_score == pytest.approx(validation_loss(tiny_segmenter(seed=0), prepared_root))
     assert result.figures(2, "models:/x/1")["kept_parent"] is kept and not (tmp_path / "start.ckpt").exists()
+
+
+def test_validating_the_parent_first_leaves_the_training_as_it_would_be_without(prepared_root, tmp_path):
+    def last_weights(start_competes: bool) -> dict[str, torch.Tensor]:
+        module = tiny_segmenter(seed=0)
+        folder = tmp_path / str(start_competes)
+        fit(
+            module,
+            SegmentationDataModule(prepared_root, batch_size=6, seed=0),
+            folder,
+            settings={},
+            trainer_config=TrainerConfig(),
+            max_epochs=1,
+            monitor="val/loss",
+            mode="min",
+            start_competes=start_competes,
+        )
+        return torch.load(folder / "last.ckpt", map_location="cpu", weights_only=False)["state_dict"]
+
+    checked, unchecked = last_weights(True), last_weights(False)
+    assert all(torch.equal(checked[k], unchecked[k]) for k in unchecked)

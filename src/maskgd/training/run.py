@@ -26,6 +26,7 @@ import torch
 from lightning.pytorch.callbacks import BaseFinetuning, Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 from lightning.pytorch.utilities import rank_zero_only
+from lightning.pytorch.utilities.seed import isolate_rng
 
 log = logging.getLogger(__name__)
 FINGERPRINT = "fingerprint.json"
@@ -300,8 +301,10 @@ def fit(
     start = time.perf_counter()
     start_score = None
     if start_competes:
+        # The random state is restored so that the training is the one it would be without the check.
         # Validation outside fitting saves no checkpoint, so the start is saved by hand.
-        start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0][monitor])
+        with isolate_rng():
+            start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0][monitor])
         trainer.save_checkpoint(checkpoint_dir / START)
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
     best_checkpoint = Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt")
