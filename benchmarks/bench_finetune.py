@@ -5,8 +5,9 @@ a `bench_repro.py --keep DIR` clone. There it runs `profiles/finetune.yaml` (the
 views, epochs and learning rates) twice as `dvc exp run`: once with every `init_from` set to `none`
 (and nothing frozen), once from the versions the champions point to when the benchmark starts (pinned, so
 that the first run's promotions cannot move them). It reports each run's wall time and stages, the
-held-out accuracies with the frame counts and intervals, the segmenter's IoU on the test frames, the
-lineage the fine-tuned versions carry, which frames trained, validated and tested, and (``zero_shot``)
+held-out accuracies with the frame counts and intervals, the segmenter's IoU on the test frames, each
+training's validation figure beside its parent's (and whether it kept the parent), the lineage the
+fine-tuned versions carry, which frames trained, validated and tested, and (``zero_shot``)
 the clone's own models on the same held-out frames, scored as the evaluate stage scores real frames.
 The clone is left as it was found: its files, models and registry aliases.
 
