@@ -43,6 +43,7 @@ def wait_for(condition, what: str, process: subprocess.Popen, timeout: float = 1
         time.sleep(0.05)
 
 
+@pytest.mark.slow  # 37-54 s: a whole training in a subprocess; resuming in-process is in test_segmenter.py
 def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_path):
     for key, value in TINY_TRAINING.items():
         set_param(project, key, value)

@@ -2,8 +2,10 @@
 
 import json
 
+import lightning as L
 import pytest
 import torch
+from torch.utils.data import TensorDataset
 
 from maskgd.training.run import FINGERPRINT, TrainerConfig, fit, native_bf16
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
@@ -77,3 +79,37 @@ def test_a_training_records_its_precision_and_resumes_only_in_it(prepared_root, 
     assert json.loads((checkpoints / FINGERPRINT).read_text())["settings"]["precision"] == "32-true"
     assert train("32-true").resumed  # what auto resolved to is the same run
     assert not train("bf16-mixed").resumed
+
+
+class DtypeRecorder(L.LightningModule):
+    """A linear model that records the dtype its layer computes in, step by step."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.layer = torch.nn.Linear(4, 1)
+        self.dtypes = {"train": set(), "val": set()}
+
+    def _loss(self, batch, part: str) -> torch.Tensor:
+        output = self.layer(batch[0])
+        self.dtypes[part].add(output.dtype)
+        return output.float().square().mean()
+
+    def training_step(self, batch, batch_index):
+        return self._loss(batch, "train")
+
+    def validation_step(self, batch, batch_index):
+        self.log("val/loss", self._loss(batch, "val"))
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.01)
+
+
+def test_a_mixed_precision_training_validates_in_float32_as_the_weights_are_served(tmp_path):
+    views = TensorDataset(torch.randn(8, 4))
+    module = DtypeRecorder()
+    fit(
+        module, L.LightningDataModule.from_datasets(train_dataset=views, val_dataset=views, batch_size=4),
+        tmp_path, settings={}, trainer_config=TrainerConfig(precision="bf16-mixed"), max_epochs=1,
+        monitor="val/loss", mode="min", start_competes=True,
+    )  # fmt: skip
+    assert module.dtypes == {"train": {torch.bfloat16}, "val": {torch.float32}}

@@ -10,6 +10,7 @@ run; otherwise the folder is cleared and training starts afresh. A checkpoint th
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -17,7 +18,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import lightning as L
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import BaseFinetuning, Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
+from lightning.pytorch.plugins.precision import MixedPrecision
 from lightning.pytorch.utilities import rank_zero_only
 from lightning.pytorch.utilities.seed import isolate_rng
 
@@ -39,11 +41,15 @@ START = "start.ckpt"
 _ONEDNN_WITHOUT_BF16 = {"SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI"}
 
 
+def _on_gpu(accelerator: str) -> bool:
+    return accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
+
+
 def native_bf16(accelerator: str) -> bool:
     """Whether bf16 autocast runs natively on ``accelerator``: a CUDA GPU that supports it, or a CPU
     with AVX512-BF16 or AMX that oneDNN may use. Other CPUs emulate it, and a training step runs 2-3x
     slower than in float32 (benchmarks/bench_precision.py)."""
-    if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
+    if _on_gpu(accelerator):
         return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
     if accelerator not in ("cpu", "auto"):
         return False
@@ -72,6 +78,25 @@ class TrainerConfig:
         if self.precision != "auto":
             return self
         return replace(self, precision="bf16-mixed" if native_bf16(self.accelerator) else "32-true")
+
+    def trainer_arguments(self) -> dict:
+        """``lightning.Trainer``'s arguments: a mixed precision becomes :class:`ValidatedInFloat32`."""
+        arguments = asdict(self)
+        if self.precision in ("16-mixed", "bf16-mixed"):
+            device = "cuda" if _on_gpu(self.accelerator) else "cpu"
+            arguments["plugins"] = [ValidatedInFloat32(arguments.pop("precision"), device)]
+        return arguments
+
+
+class ValidatedInFloat32(MixedPrecision):
+    """Lightning's mixed precision for the training steps, float32 for validation: the evaluate stage
+    and ``maskgd predict`` run the weights in float32, so the checkpoint is chosen, and a parent kept,
+    on the figure the weights score there (validated in bf16 the committed run's detector got 42 of its
+    48 validation views, in float32 43: the figure its stage reported)."""
+
+    @contextlib.contextmanager
+    def val_step_context(self):
+        yield
 
 
 @dataclass(frozen=True)
@@ -295,7 +320,7 @@ def fit(
         enable_progress_bar=interactive(),
         enable_model_summary=interactive(),
         log_every_n_steps=10,
-        **vars(trainer_config),
+        **trainer_config.trainer_arguments(),
         **trainer_kwargs,
     )
     start = time.perf_counter()
