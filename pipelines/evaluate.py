@@ -27,9 +27,11 @@ from maskgd.evaluation import (
     Methods,
     flatten,
     measure_latency,
+    read_part,
     real_frame_sets,
     render_report,
     score_background_shift,
+    score_champions,
     score_multi_object,
     score_real_frames,
     score_test_parts,
@@ -39,7 +41,7 @@ from maskgd.evaluation import (
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.pipeline import Pipeline
-from maskgd.registry import promote_evaluated
+from maskgd.registry import measured_elsewhere, promote_evaluated
 from maskgd.serving import log_pipeline_model
 from maskgd.tracking import (
     GRASP,
@@ -130,7 +132,11 @@ def main() -> None:
             model: json.loads(Path(f"metrics/train_{stem}.json").read_text())["registered_version"]
             for model, stem in trained.items()
         }
-        decisions = promote_evaluated(client, versions, metrics, tests.tests, split_id)
+        # Champions measured on another split (a fine-tuning's parents) are scored on this one first.
+        elsewhere = measured_elsewhere(client, [*trained, PIPELINE, PIPELINE_RGB_ONLY], split_id, tests.tests[0])
+        test_views = [read_part(prepared / f"test_{test}")[1] for test in tests.tests]
+        champion_scores = score_champions(elsewhere, deployable, test_views, ROOT)
+        decisions = promote_evaluated(client, versions, metrics, tests.tests, split_id, champion_scores)
         # The deployable models: segmenter and Mask-GD detector in one pyfunc, scored as Mask-GD; and for
         # cameras without depth the whole-image detector as a pipeline, scored as its row.
         colours_only = Pipeline.whole_image(whole_image_detector, deployable.view, bins, turns)
@@ -138,9 +144,9 @@ def main() -> None:
             PIPELINE: log_pipeline_model(deployable, PIPELINE).registered_model_version,
             PIPELINE_RGB_ONLY: log_pipeline_model(colours_only, PIPELINE_RGB_ONLY).registered_model_version,
         }
-        decisions += promote_evaluated(client, bundle, metrics, tests.tests, split_id)
+        decisions += promote_evaluated(client, bundle, metrics, tests.tests, split_id, champion_scores)
     promotion = [vars(decision) for decision in decisions]
-    write_json(REPORTS / "promotion.json", {"decisions": promotion})
+    write_json(REPORTS / "promotion.json", {"decisions": promotion, "champions_scored_on_this_split": champion_scores})
     print(report)
     print(json.dumps(promotion, indent=2))
 

@@ -306,8 +306,16 @@ def test_a_users_frames_fine_tune_the_champions_into_the_promoted_pipeline(proje
     evaluation = json.loads((project / "metrics/evaluate.json").read_text())
     assert evaluation["image_wise"]["images"] + evaluation["object_wise"]["images"] > 0
     assert "real_frames" not in evaluation  # they trained: the profile turns the zero-shot check off
-    # An evaluation on another split replaces the champion: the fine-tuned pipeline is the one served.
-    assert str(client.get_model_version_by_alias(PIPELINE, "champion").version) == "2"
+    # The champions were measured on the synthetic test: they were scored on these frames' test first,
+    # and the served pipeline is the better there (a tie goes to the fine-tuned one).
+    promotion = json.loads((project / "reports/promotion.json").read_text())
+    scored_here = promotion["champions_scored_on_this_split"]
+    assert set(scored_here) == {SEGMENTER, GRASP, GRASP_WHOLE_IMAGE, PIPELINE, PIPELINE_RGB_ONLY}
+    (decision,) = [d for d in promotion["decisions"] if d["name"] == PIPELINE]
+    assert (decision["champion_before"], decision["champion_score_before"]) == ("1", scored_here[PIPELINE])
+    assert decision["promoted"] == (decision["score"] >= scored_here[PIPELINE])
+    served_version = "2" if decision["promoted"] else "1"
+    assert str(client.get_model_version_by_alias(PIPELINE, "champion").version) == served_version
     listed = run([str(Path(sys.executable).parent / "maskgd"), "models", "--root", str(project)], project).stdout
     assert f"{SEGMENTER}/1" in listed and f"{GRASP}/1" in listed
 
@@ -316,11 +324,12 @@ def test_a_users_frames_fine_tune_the_champions_into_the_promoted_pipeline(proje
     run([*maskgd, "--depth", str(frames / "shot_000_depth.tiff"), "--out", str(tmp_path / "shot.json")], project)
     (answer,) = json.loads((tmp_path / "shot.json").read_text())["images"]
     assert "error" not in answer and (answer["width"], answer["height"]) == (1024, 1024)
-    # What answered is the fine-tuned pipeline: the champion's networks are the frames run's checkpoints.
+    # Promoted, what answers is the frames run's checkpoints (not promoted, the alias stayed on version 1).
     served = Pipeline.from_registry(f"models:/{PIPELINE}@champion", project)
     for network, module, checkpoint in (
         (served.segmenter, SegmenterLitModule, "segmenter"),
         (served.detector, GraspLitModule, "grasp"),
     ):
         trained = load_trained(module, project / "models" / checkpoint).model.state_dict()
-        assert all(torch.equal(value, trained[key]) for key, value in network.state_dict().items())
+        same = all(torch.equal(value, trained[key]) for key, value in network.state_dict().items())
+        assert same or not decision["promoted"]

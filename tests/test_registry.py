@@ -10,6 +10,7 @@ from maskgd.registry import (
     CHAMPION,
     RegistryError,
     describe,
+    measured_elsewhere,
     promote,
     promote_evaluated,
     record_and_promote,
@@ -42,6 +43,17 @@ def test_first_becomes_champion_better_replaces_worse_stays_challenger(registry)
     # A champion measured on another split cannot be compared: the new measurement takes over.
     assert record_and_promote(registry, "m", "4", 0.10, "other split").promoted
     assert registry.get_model_version("m", "4").tags["test_split"] == "other split"
+
+
+def test_a_champion_measured_on_another_split_is_compared_by_its_score_on_this_one(registry):
+    assert record_and_promote(registry, "m", "1", 0.90, "synthetic:image_wise").promoted
+    assert measured_elsewhere(registry, ["m"], "cornell", "object_wise") == ["m"]
+    # Fine-tuned to other frames: on them the champion scores 0.75, the new version 0.70.
+    worse = record_and_promote(registry, "m", "2", 0.70, "cornell:object_wise", champion_score=0.75)
+    assert not worse.promoted and worse.champion_score_before == 0.75
+    assert aliases(registry)["1"] == [CHAMPION]
+    assert record_and_promote(registry, "m", "3", 0.75, "cornell:object_wise", champion_score=0.75).promoted
+    assert measured_elsewhere(registry, ["m"], "cornell", "object_wise") == []
 
 
 def test_evaluated_versions_are_scored_by_their_row_on_the_primary_test(mlflow_root):

@@ -2,7 +2,9 @@
 
 Every evaluated version gets the alias ``challenger`` and tags with its test accuracy and the split
 it was measured on. It takes ``champion`` only when its accuracy on that same split is at least the
-current champion's (the first version simply becomes champion). A person can move ``champion`` by
+current champion's (the first version simply becomes champion); a champion measured on another split
+is compared by its score on this one where the caller measured it
+(:mod:`maskgd.evaluation.champions`), and replaced only where nobody could. A person can move ``champion`` by
 hand with :func:`promote`. Aliases are per model, so two promotions at once leave each alias on
 exactly one version; the later write wins.
 """
@@ -79,11 +81,18 @@ def champion(client: MlflowClient, name: str):
 
 
 def record_and_promote(
-    client: MlflowClient, name: str, version: str, score: float, split: str, extra_tags: dict[str, str] | None = None
+    client: MlflowClient,
+    name: str,
+    version: str,
+    score: float,
+    split: str,
+    extra_tags: dict[str, str] | None = None,
+    champion_score: float | None = None,
 ) -> Decision:
     """Tag ``version`` with its score on ``split``, make it the challenger, and the champion when it
-    is at least as good as the champion on the same split (a champion measured on another split is
-    replaced: the scores cannot be compared)."""
+    is at least as good as the champion on the same split. A champion measured on another split is
+    compared by ``champion_score``, its score on ``split`` measured by the caller; without one it is
+    replaced (the scores cannot be compared)."""
     _version(client, name, version)
     for key, value in {SCORE_TAG: f"{score:.6f}", SPLIT_TAG: split, **(extra_tags or {})}.items():
         _write(lambda key=key, value=value: client.set_model_version_tag(name, str(version), key, value))
@@ -92,6 +101,8 @@ def record_and_promote(
     current_score = None
     if current is not None and current.tags.get(SPLIT_TAG) == split and SCORE_TAG in current.tags:
         current_score = float(current.tags[SCORE_TAG])
+    elif current is not None:
+        current_score = champion_score
     promoted = (
         current is None or current_score is None or score >= current_score or str(current.version) == str(version)
     )
@@ -101,18 +112,35 @@ def record_and_promote(
 
 
 def promote_evaluated(
-    client: MlflowClient, versions: dict[str, str], metrics: dict, tests: list[str], split: str
+    client: MlflowClient,
+    versions: dict[str, str],
+    metrics: dict,
+    tests: list[str],
+    split: str,
+    champion_scores: dict[str, float] | None = None,
 ) -> list[Decision]:
     """:func:`record_and_promote` each evaluated version (``versions``: model name -> version) by its
     score on the primary test, the first of ``tests``, in the evaluate stage's ``metrics``: a detector
-    or the pipeline by its row's accuracy (every test's in a tag), the segmenter by its mask IoU."""
+    or the pipeline by its row's accuracy (every test's in a tag), the segmenter by its mask IoU;
+    ``champion_scores``: the same figures of champions measured on other splits (:func:`measured_elsewhere`)."""
     decisions = []
     for name, version in versions.items():
         row = EVALUATED_ROW.get(name)
         score = metrics["segmentation_iou"] if row is None else metrics[tests[0]][row]
         extra = {} if row is None else {f"accuracy_{test}": str(metrics[test][row]) for test in tests}
-        decisions.append(record_and_promote(client, name, version, score, f"{split}:{tests[0]}", extra))
+        earlier = (champion_scores or {}).get(name)
+        decisions.append(record_and_promote(client, name, version, score, f"{split}:{tests[0]}", extra, earlier))
     return decisions
+
+
+def measured_elsewhere(client: MlflowClient, names: list[str], split: str, primary_test: str) -> list[str]:
+    """Those of ``names`` whose champion was measured on a split other than ``split``'s ``primary_test``
+    (the split :func:`promote_evaluated` records): the champions to score on it before promoting."""
+    return [
+        name
+        for name in names
+        if (current := champion(client, name)) is not None and current.tags.get(SPLIT_TAG) != f"{split}:{primary_test}"
+    ]
 
 
 def promote(client: MlflowClient, name: str, version: str) -> None:

@@ -3,10 +3,12 @@ scoring with intervals and stricter readings, the evaluate stage's tests, and wh
 report laid out like the paper's tables, plot tables, pictures, MLflow metrics).
 
 Modules, by concern: :mod:`~maskgd.evaluation.scoring`, :mod:`~maskgd.evaluation.methods`,
-:mod:`~maskgd.evaluation.parts`, :mod:`~maskgd.evaluation.suite`, :mod:`~maskgd.evaluation.report`;
+:mod:`~maskgd.evaluation.parts`, :mod:`~maskgd.evaluation.suite`, :mod:`~maskgd.evaluation.report`,
+:mod:`~maskgd.evaluation.champions` (the registry's champions on a run's own test, for promotion);
 what callers use is importable from here.
 """
 
+from maskgd.evaluation.champions import champion_pipeline, score_champions, score_pipeline
 from maskgd.evaluation.methods import (
     ROWS,
     Latency,
@@ -69,6 +71,7 @@ __all__ = [
     "RealFrameSet",
     "ScoredTests",
     "angle_confusion",
+    "champion_pipeline",
     "flatten",
     "load_part",
     "load_real_frames",
@@ -81,8 +84,10 @@ __all__ = [
     "real_frame_sets",
     "render_report",
     "score_background_shift",
+    "score_champions",
     "score_methods",
     "score_multi_object",
+    "score_pipeline",
     "score_real_frames",
     "score_test_parts",
     "scores_by_family",
