@@ -7,7 +7,8 @@ views, epochs and learning rates) twice as `dvc exp run`: once with every `init_
 that the first run's promotions cannot move them). It reports each run's wall time and stages, the
 held-out accuracies with the frame counts and intervals, the segmenter's IoU on the test frames, each
 training's validation figure beside its parent's (and whether it kept the parent), the lineage the
-fine-tuned versions carry, which frames trained, validated and tested, and (``zero_shot``)
+fine-tuned versions carry, whether the evaluate stage promoted each (against its parent scored on the
+same test part), which frames trained, validated and tested, and (``zero_shot``)
 the clone's own models on the same held-out frames, scored as the evaluate stage scores real frames.
 The clone is left as it was found: its files, models and registry aliases.
 
@@ -124,6 +125,11 @@ def results_of(project: Path, stages: dict, total: float) -> dict:
         },
         "segmentation_iou_test": evaluation["segmentation_iou"],
         "tests": tests,
+        # Whether each fine-tuned version would be served: against its parent scored on the same test part.
+        "promotion": {
+            decision["name"]: {key: decision[key] for key in ("promoted", "score", "champion_score_before")}
+            for decision in json.loads((project / "reports/promotion.json").read_text())["decisions"]
+        },
     }
 
 
