@@ -8,7 +8,8 @@ that the first run's promotions cannot move them). It reports each run's wall ti
 held-out accuracies with the frame counts and intervals, the segmenter's IoU on the test frames, each
 training's validation figure beside its parent's (and whether it kept the parent), the lineage the
 fine-tuned versions carry, whether the evaluate stage promoted each (against its parent scored on the
-same test part), which frames trained, validated and tested, and (``zero_shot``)
+same test part), the last epochs' figures on the held-out frames (``last_epochs``: what the checkpoint
+chosen on validation is read against), which frames trained, validated and tested, and (``zero_shot``)
 the clone's own models on the same held-out frames, scored as the evaluate stage scores real frames.
 The clone is left as it was found: its files, models and registry aliases.
 
@@ -76,10 +77,11 @@ def rows_of(block: dict) -> dict:
     }
 
 
-def zero_shot(project: Path, settings: dict, test_ids: list[str], scratch: Path) -> dict:
-    """The clone's own models (a `bench_repro.py --keep` clone's: the champions the experiments start
-    from) on the experiments' held-out frames, zero-shot, read and scored as the evaluate stage reads
-    and scores a set of real frames: the column to read the fine-tuned figures against."""
+def held_out(project: Path, settings: dict, test_ids: list[str], scratch: Path, checkpoint: str = "best.ckpt") -> dict:
+    """The clone's models as they are (each stage's ``checkpoint``) on the experiments' held-out frames,
+    read and scored as the evaluate stage reads and scores a set of real frames. Before the experiments,
+    a `bench_repro.py --keep` clone's: the champions, zero-shot, the column to read the fine-tuned
+    figures against; after one, with ``last.ckpt``, its last epochs, whatever the validation chose."""
     params = yaml.safe_load((project / "params.yaml").read_text())
     source = params["datasets"][settings["dataset"]]
     dataset = read_dataset(project / source["path"], source["format"])
@@ -98,8 +100,8 @@ def zero_shot(project: Path, settings: dict, test_ids: list[str], scratch: Path)
     frames = RealFrameSet("held_out", project / source["path"], source["format"], source["crop"], grouping, "test")
     stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
     models = project / "models"
-    whole_image = load_trained(GraspLitModule, models / "grasp_whole_image").model
-    pipeline, methods = stage_methods(models, stage, bins, whole_image)
+    whole_image = load_trained(GraspLitModule, models / "grasp_whole_image" / checkpoint).model
+    pipeline, methods = stage_methods(models, stage, bins, whole_image, checkpoint=checkpoint)
     return rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
 
 
@@ -173,7 +175,8 @@ def main() -> None:
         "fine_tuned": {key: f"models:/{name}/{pinned[name]}" for key, name in INIT_FROM.items()},
     }
     results = {}
-    with workspace_kept(project):
+    dataset = profile_settings(changes)["dataset"]
+    with workspace_kept(project), tempfile.TemporaryDirectory() as scratch:
         for name in arguments.runs:
             # Each experiment starts from the committed workspace, not from the previous one's changes.
             subprocess.run(["git", "checkout", "-q", "--", "."], cwd=project, check=True)
@@ -182,12 +185,12 @@ def main() -> None:
             command = ("exp", "run", "-f", "-n", f"bench-{name}", *profile_arguments(settings))
             stages, total, _ = timed_dvc(project, *command)
             results[name] = results_of(project, stages, total)
-        dataset = profile_settings(changes)["dataset"]
-        split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
+            split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
+            test_ids = [frame for frames in split["test"].values() for frame in frames]
+            results[name]["last_epochs"] = held_out(project, settings, test_ids, Path(scratch), "last.ckpt")
         results["frames"] = {"train": split["train"], "val": split["val"], "test": split["test"]}
     with tempfile.TemporaryDirectory() as scratch:
-        test_ids = [frame for frames in split["test"].values() for frame in frames]
-        results["zero_shot"] = zero_shot(project, profile_settings(changes), test_ids, Path(scratch))
+        results["zero_shot"] = held_out(project, profile_settings(changes), test_ids, Path(scratch))
     report = {"benchmark": f"fine-tuning on {dataset}", **context(), "changes": changes, "parents": pinned}
     report["results"] = results
     print(json.dumps(report, indent=2))

@@ -75,14 +75,21 @@ WITHOUT_TRUE_MASKS = ("maskgd", "whole_image", "heuristic")
 
 
 def stage_methods(
-    models: Path, stage: dict, bins: int, whole_image: nn.Module, weight: float | None = None, turns: int | None = None
+    models: Path,
+    stage: dict,
+    bins: int,
+    whole_image: nn.Module,
+    weight: float | None = None,
+    turns: int | None = None,
+    checkpoint: str = "best.ckpt",
 ) -> tuple[Pipeline, Methods]:
-    """Mask-GD's pipeline from a project's ``models`` and the evaluate stage's method table around it, as
-    ``stage`` (its ``params.yaml`` block) sets them, or with another opening-check ``weight`` or count
-    of quarter ``turns``."""
+    """Mask-GD's pipeline from a project's ``models`` (each stage's ``checkpoint``) and the evaluate
+    stage's method table around it, as ``stage`` (its ``params.yaml`` block) sets them, or with another
+    opening-check ``weight`` or count of quarter ``turns``."""
     turns = stage["turns"] if turns is None else turns
     opening = OpeningCheckConfig(**(stage["opening_check"] | ({} if weight is None else {"weight": weight})))
-    pipeline = Pipeline.from_checkpoints(models / "segmenter", models / "grasp", turns=turns, opening=opening)
+    segmenter, detector = models / "segmenter" / checkpoint, models / "grasp" / checkpoint
+    pipeline = Pipeline.from_checkpoints(segmenter, detector, turns=turns, opening=opening)
     return pipeline, Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, turns, bins), stage["heuristic"])
 
 
