@@ -76,6 +76,7 @@ def test_training_killed_part_way_resumes_from_its_last_checkpoint(project, tmp_
     assert max(steps) > saved["global_step"]
 
 
+@pytest.mark.slow  # 20-26 s: a DVC build stopped by Ctrl-C and run again; what runs again is in test_pipeline.py
 def test_interrupted_repro_runs_again_cleanly(project, tmp_path):
     """A copy of the built project whose mask_label stage is interrupted after writing its outputs:
     the next repro runs that stage again and records the same bytes the uninterrupted build did."""

@@ -390,16 +390,37 @@ def test_a_depth_map_travels_as_a_base64_tiff_unchanged():
     np.testing.assert_array_equal(decode_image(encode_depth(depth), "depth"), depth)
 
 
-def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthetic_root, tmp_path):
+def registered_champion(bundle: Path, mlflow_root: Path, synthetic_root: Path):
+    """The pipeline bundle logged and registered as `maskgd` version 1, the champion; the MLflow client,
+    two request rows (a synthetic frame, and bytes that are no image) and what the pipeline answers the first."""
     use_store(mlflow_root)
     with mlflow.start_run():
         log_pipeline_model(Pipeline.load(bundle), PIPELINE)
     client = use_store(mlflow_root)
     client.set_registered_model_alias(PIPELINE, "champion", "1")
     rgb = next(iter(read_cornell(synthetic_root))).rgb
-    loaded = mlflow.pyfunc.load_model("models:/maskgd@champion")
-    expected = Pipeline.load(bundle).predict(rgb, target="largest").to_dict()
+    rows = [{"image": encode_image(rgb), "target": "largest"}, {"image": "bm90IGFuIGltYWdl", "target": "all"}]
+    return client, rows, Pipeline.load(bundle).predict(rgb, target="largest").to_dict()
 
+
+def test_the_registered_pipeline_predicts_from_the_registry(bundle, mlflow_root, synthetic_root):
+    """`models:/maskgd@champion` loads as MLflow's pyfunc and answers as the pipeline does, a bad row
+    with its reason; a registered model that is not a pipeline is refused by name."""
+    _, rows, expected = registered_champion(bundle, mlflow_root, synthetic_root)
+    answer = mlflow.pyfunc.load_model("models:/maskgd@champion").predict(rows)
+    assert answer[0] == expected
+    assert answer[1] == {"error": "image: not a readable image file"}
+
+    with mlflow.start_run() as run:
+        pass
+    register_pytorch_model(mlflow_root, run.info.run_id, tiny_detector(), GRASP)
+    with pytest.raises(PipelineError, match="not a maskgd pipeline model"):
+        Pipeline.from_registry(f"models:/{GRASP}/1", mlflow_root)
+
+
+@pytest.mark.slow  # 20-32 s: `mlflow models serve` starting its own Python; the pyfunc it serves is tested above
+def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthetic_root, tmp_path):
+    client, rows, expected = registered_champion(bundle, mlflow_root, synthetic_root)
     port = free_port()
     env = os.environ | {
         "MLFLOW_TRACKING_URI": client.tracking_uri,
@@ -422,7 +443,6 @@ def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthe
                 assert server.poll() is None, (tmp_path / "serve.log").read_text()
                 assert time.monotonic() < deadline, "the model server did not start"
                 time.sleep(0.5)
-        rows = [{"image": encode_image(rgb), "target": "largest"}, {"image": "bm90IGFuIGltYWdl", "target": "all"}]
         request = urllib.request.Request(
             f"http://127.0.0.1:{port}/invocations",
             data=json.dumps({"dataframe_records": rows}).encode(),
@@ -433,11 +453,5 @@ def test_the_registered_pipeline_is_served_over_http(bundle, mlflow_root, synthe
     finally:
         server.terminate()
         server.wait(timeout=30)
-    assert answer[0] == expected == loaded.predict([rows[0]])[0]
+    assert answer[0] == expected
     assert answer[1] == {"error": "image: not a readable image file"}
-
-    with mlflow.start_run() as run:
-        pass
-    register_pytorch_model(mlflow_root, run.info.run_id, tiny_detector(), GRASP)
-    with pytest.raises(PipelineError, match="not a maskgd pipeline model"):
-        Pipeline.from_registry(f"models:/{GRASP}/1", mlflow_root)
