@@ -134,8 +134,10 @@ def main() -> None:
         }
         # Champions measured on another split (a fine-tuning's parents) are scored on this one first.
         elsewhere = measured_elsewhere(client, [*trained, PIPELINE, PIPELINE_RGB_ONLY], split_id, tests.tests[0])
-        test_views = [read_part(prepared / f"test_{test}")[1] for test in tests.tests]
-        champion_scores = score_champions(elsewhere, deployable, test_views, ROOT)
+        champion_scores = {}
+        if elsewhere:
+            test_views = [read_part(prepared / f"test_{test}")[1] for test in tests.tests]
+            champion_scores = score_champions(elsewhere, deployable, test_views, ROOT)
         decisions = promote_evaluated(client, versions, metrics, tests.tests, split_id, champion_scores)
         # The deployable models: segmenter and Mask-GD detector in one pyfunc, scored as Mask-GD; and for
         # cameras without depth the whole-image detector as a pipeline, scored as its row.

@@ -129,18 +129,21 @@ def promote_evaluated(
         score = metrics["segmentation_iou"] if row is None else metrics[tests[0]][row]
         extra = {} if row is None else {f"accuracy_{test}": str(metrics[test][row]) for test in tests}
         earlier = (champion_scores or {}).get(name)
-        decisions.append(record_and_promote(client, name, version, score, f"{split}:{tests[0]}", extra, earlier))
+        decisions.append(record_and_promote(client, name, version, score, _scored_on(split, tests[0]), extra, earlier))
     return decisions
+
+
+def _scored_on(split: str, primary_test: str) -> str:
+    """The split tag of a version :func:`promote_evaluated` scored on ``split``'s ``primary_test``."""
+    return f"{split}:{primary_test}"
 
 
 def measured_elsewhere(client: MlflowClient, names: list[str], split: str, primary_test: str) -> list[str]:
     """Those of ``names`` whose champion was measured on a split other than ``split``'s ``primary_test``
     (the split :func:`promote_evaluated` records): the champions to score on it before promoting."""
-    return [
-        name
-        for name in names
-        if (current := champion(client, name)) is not None and current.tags.get(SPLIT_TAG) != f"{split}:{primary_test}"
-    ]
+    here = _scored_on(split, primary_test)
+    measured = {name: champion(client, name) for name in names}
+    return [name for name, current in measured.items() if current is not None and current.tags.get(SPLIT_TAG) != here]
 
 
 def promote(client: MlflowClient, name: str, version: str) -> None:

@@ -18,7 +18,8 @@ import numpy as np
 
 from maskgd.augment import View
 from maskgd.evaluation.methods import Methods
-from maskgd.evaluation.parts import predicted_part, view_ious
+from maskgd.evaluation.parts import predicted_part
+from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
 from maskgd.pipeline import Pipeline
 from maskgd.registry import CHAMPION
@@ -53,7 +54,8 @@ def score_pipeline(pipeline: Pipeline, tests: Sequence[Sequence[View]]) -> dict[
     predictions = Methods(pipeline.angle_bins, maskgd=pipeline.detect).predict("maskgd", parts[0])
     scores = {"accuracy": round(float(np.mean(image_successes(predictions, parts[0]["truths"]))), 4)}
     if all("true_masks" in part for part in parts):
-        scores["iou"] = round(float(np.mean([iou for part in parts for iou in view_ious(part)])), 4)
+        masks, true = ([mask for part in parts for mask in part[key]] for key in ("predicted_masks", "true_masks"))
+        scores["iou"] = mean_mask_iou(masks, true)
     return scores
 
 
