@@ -24,7 +24,7 @@ from maskgd.data.prepared import read_view_config
 from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, provenance_tags, register_pytorch_model
-from maskgd.training.grasping import GraspDataModule, GraspLitModule, variant_whitening
+from maskgd.training.grasping import MONITOR, GraspDataModule, GraspLitModule, variant_whitening
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
 
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json
@@ -65,7 +65,7 @@ def main() -> None:
         settings={"variant": variant, "stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},
         trainer_config=TrainerConfig(**params["trainer"]),
         max_epochs=stage["max_epochs"],
-        monitor="val/accuracy",
+        monitor=MONITOR,
         make_logger=lambda run_id: make_logger(ROOT, registered, f"{name}-{variant}", tags, run_id),
         val_check_interval=stage["val_check_interval"],
         callbacks=(FreezeFirstEpochs("model.backbone", stage["freeze_epochs"]),),

@@ -14,7 +14,7 @@ from maskgd.models.detector import RESNETS, DetectorConfig, ScaledResNet, build_
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.segment import segment_part
 from maskgd.tracking import GRASP, register_pytorch_model, use_store
-from maskgd.training.grasping import GraspDataModule, GraspLitModule, GraspViews
+from maskgd.training.grasping import MONITOR, GraspDataModule, GraspLitModule, GraspViews, validation_figures
 from maskgd.training.run import TrainerConfig, fit, make_logger
 
 TINY = {
@@ -163,7 +163,7 @@ def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root,
         {"tiny": True},
         TrainerConfig(),
         max_epochs=2,
-        monitor="val/accuracy",
+        monitor=MONITOR,
         make_logger=lambda run_id: make_logger(mlflow_root, GRASP, "test", {"git_commit": "x"}, run_id),
     )
     module.train()
@@ -171,7 +171,9 @@ def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root,
     assert after < before
 
     run = use_store(mlflow_root).get_run(result.run_id)
-    assert {"train/loss_epoch", "val/accuracy", "train/loss_classifier"} <= set(run.data.metrics)
+    assert {"train/loss_epoch", "val/accuracy", "val/top1_jaccard", MONITOR, "train/loss_classifier"} <= set(
+        run.data.metrics
+    )
     best = GraspLitModule.load_from_checkpoint(result.best_checkpoint, map_location="cpu").eval()
     version = register_pytorch_model(mlflow_root, result.run_id, best.model, GRASP)
     loaded = mlflow.pytorch.load_model(f"models:/{GRASP}/{version.version}").eval()
@@ -184,6 +186,17 @@ def test_tiny_training_lowers_the_loss_and_registers(prepared_root, mlflow_root,
         ours = [decode_detections(d) for d in best.model(inputs)]
         theirs = [decode_detections(d) for d in loaded(inputs)]
     assert [[s.grasp for s in d] for d in ours] == [[s.grasp for s in d] for d in theirs]
+
+
+def test_the_epoch_kept_is_the_most_accurate_and_of_tied_ones_the_nearest_to_the_labels():
+    # Each view's top-1 Jaccard with its nearest label at the angle: above 0.25, a success.
+    one_view_more = validation_figures(np.array([0.26] * 5 + [0.0] * 3))
+    nearer = validation_figures(np.array([1.0] * 4 + [0.25] * 4))
+    farther = validation_figures(np.array([0.3] * 4 + [0.0] * 4))
+    assert [f["val/accuracy"] for f in (one_view_more, nearer, farther)] == [5 / 8, 4 / 8, 4 / 8]
+    assert nearer["val/top1_jaccard"] == pytest.approx(0.625)
+    assert one_view_more[MONITOR] > nearer[MONITOR] > farther[MONITOR] > farther["val/accuracy"]
+    assert validation_figures(np.array([]))[MONITOR] == 0.0
 
 
 def test_non_finite_loss_stops_training(prepared_root):

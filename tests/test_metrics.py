@@ -6,11 +6,13 @@ from maskgd.grasp import Grasp, as_array, corners_from_array
 from maskgd.metrics import (
     MAX_ANGLE,
     MIN_JACCARD,
+    image_successes,
     jaccard,
     jaccard_matrix,
     match_matrix,
     rectangle_match,
     top1_accuracy,
+    top1_jaccards,
 )
 
 
@@ -100,3 +102,24 @@ def test_top1_accuracy_counts_missing_predictions_as_failures():
     assert result.accuracy == pytest.approx(1 / 3)
     with pytest.raises(ValueError, match="2 predictions for 3 images"):
         top1_accuracy(predictions[:2], truths)
+
+
+def test_top1_jaccards_are_the_nearness_that_the_success_thresholds():
+    truths = [
+        [Grasp(50, 50, 0, 30, 10), Grasp(50, 50, 90, 30, 10)],
+        [Grasp(50, 50, 45, 30, 10)],
+        [],
+        [Grasp(0, 0, 0, 9, 9)],
+    ]
+    half = Grasp(50, 55, 0, 30, 10)  # shifted by half its 10-pixel side: Jaccard 1/3 with the first truth
+    predictions = [half, Grasp(50, 50, -45, 30, 10), Grasp(0, 0, 0, 9, 9), None]
+    nearest = top1_jaccards(predictions, truths)
+    # The second truth is nearer in area but not at the angle; a crossed grasp or no truth: 0.
+    np.testing.assert_allclose(nearest, [1 / 3, 0, 0, 0], atol=1e-6)
+    assert nearest[0] == pytest.approx(jaccard(half, truths[0][0]))
+    rng = np.random.default_rng(3)
+    predictions = [Grasp(*row) for row in random_grasps(rng, 200)]
+    truths = [[Grasp(*row) for row in random_grasps(rng, int(n))] for n in rng.integers(0, 4, 200)]
+    successes = np.array([rectangle_match(p, t) for p, t in zip(predictions, truths, strict=True)])
+    np.testing.assert_array_equal(image_successes(predictions, truths), successes)
+    np.testing.assert_array_equal(top1_jaccards(predictions, truths) > MIN_JACCARD, successes)

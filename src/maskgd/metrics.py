@@ -81,6 +81,24 @@ class RectangleAccuracy:
         return self.correct / self.total if self.total else 0.0
 
 
+def top1_jaccards(
+    predictions: Sequence[Grasp | None], truths: Sequence[Sequence[Grasp]], max_angle: float = MAX_ANGLE
+) -> np.ndarray:
+    """Per image, the largest Jaccard index of its top-1 prediction (``None``: no credible grasp) with a
+    truth whose angle is within ``max_angle``, 0 where there is none: how near the image came to a
+    success, which it is above ``min_jaccard``."""
+    if len(predictions) != len(truths):
+        raise ValueError(f"{len(predictions)} predictions for {len(truths)} images")
+    nearest = np.zeros(len(predictions))
+    for i, (prediction, image_truths) in enumerate(zip(predictions, truths, strict=True)):
+        if prediction is None or len(image_truths) == 0:
+            continue
+        a, b = as_array([prediction]), as_array(image_truths)
+        angles_close = angle_difference(a[:, None, 2], b[None, :, 2]) < max_angle
+        nearest[i] = float(np.max(np.where(angles_close, jaccard_matrix(a, b), 0.0)))
+    return nearest
+
+
 def image_successes(
     predictions: Sequence[Grasp | None],
     truths: Sequence[Sequence[Grasp]],
@@ -88,15 +106,7 @@ def image_successes(
     min_jaccard: float = MIN_JACCARD,
 ) -> np.ndarray:
     """Per image, whether its top-1 prediction (``None``: no credible grasp) matches a truth."""
-    if len(predictions) != len(truths):
-        raise ValueError(f"{len(predictions)} predictions for {len(truths)} images")
-    return np.array(
-        [
-            prediction is not None and rectangle_match(prediction, image_truths, max_angle, min_jaccard)
-            for prediction, image_truths in zip(predictions, truths, strict=True)
-        ],
-        dtype=bool,
-    )
+    return top1_jaccards(predictions, truths, max_angle) > min_jaccard
 
 
 def top1_accuracy(

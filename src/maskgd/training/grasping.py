@@ -20,7 +20,7 @@ from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.grasp import Grasp, as_array, to_detection_targets
 from maskgd.masks import target_mask, whiten
-from maskgd.metrics import image_successes
+from maskgd.metrics import MIN_JACCARD, top1_jaccards
 from maskgd.models.detector import DetectorConfig, build_detector, top1
 from maskgd.overlays import draw_grasps
 from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
@@ -130,11 +130,26 @@ class GraspDataModule(L.LightningDataModule):
         return DataLoader(self.val_set, self.batch_size, num_workers=self.num_workers, collate_fn=collate)
 
 
+#: The validation figure that chooses the epoch a training keeps (:func:`validation_figures`).
+MONITOR = "val/accuracy_then_jaccard"
+
+
+def validation_figures(jaccards: np.ndarray) -> dict[str, float]:
+    """A detector's validation figures from each view's top-1 Jaccard (:func:`maskgd.metrics.top1_jaccards`):
+    ``val/accuracy``, ``val/top1_jaccard`` (their mean) and :data:`MONITOR`, the accuracy with its ties
+    broken by that mean. On a few validation views epochs tie (one view is 1/n of the accuracy) and which
+    of them was kept moved held-out frames by several; the Jaccard term, under 1/n, never outweighs a view."""
+    accuracy = float(np.mean(jaccards > MIN_JACCARD)) if len(jaccards) else 0.0
+    nearness = float(np.mean(jaccards)) if len(jaccards) else 0.0
+    return {"val/accuracy": accuracy, "val/top1_jaccard": nearness, MONITOR: accuracy + nearness / (len(jaccards) + 1)}
+
+
 class GraspLitModule(L.LightningModule):
     """Loss: torchvision's RPN and box losses (the paper's L_gpn + L_gcr), weighted; validation:
-    top-1 rectangle-metric accuracy. ``view``: the fields of the :class:`~maskgd.augment.ViewConfig`
-    the training views were made with, kept in the checkpoint for :class:`maskgd.Pipeline`;
-    ``initial_weights=False`` skips the pretrained weights when a checkpoint's follow."""
+    top-1 rectangle-metric accuracy, and :data:`MONITOR`, the figure that chooses the epoch kept.
+    ``view``: the fields of the :class:`~maskgd.augment.ViewConfig` the training views were made with,
+    kept in the checkpoint for :class:`maskgd.Pipeline`; ``initial_weights=False`` skips the pretrained
+    weights when a checkpoint's follow."""
 
     def __init__(
         self,
@@ -158,7 +173,7 @@ class GraspLitModule(L.LightningModule):
             "loss_classifier": 1.0,
             "loss_box_reg": 1.0,
         } | (loss_weights or {})
-        self._successes: list[bool] = []
+        self._jaccards: list[float] = []
 
     @classmethod
     def from_settings(cls, settings: dict, view: dict | None = None) -> GraspLitModule:
@@ -192,14 +207,18 @@ class GraspLitModule(L.LightningModule):
         images, _, indices = batch
         predictions = self.predict_top1(images)
         truths = [self.trainer.datamodule.val_set.grasps[i] for i in indices]
-        self._successes.extend(image_successes(predictions, truths).tolist())
+        self._jaccards.extend(top1_jaccards(predictions, truths).tolist())
         if batch_index == 0:
             self._overlay = (images[: self.hparams.overlay_samples], predictions, truths)
 
     def on_validation_epoch_end(self) -> None:
-        accuracy = float(np.mean(self._successes)) if self._successes else 0.0
-        self._successes.clear()
-        self.log("val/accuracy", accuracy, prog_bar=True, sync_dist=True)
+        # Every rank's views (under DDP; one device's as they are), so that the figures and the tie-break
+        # within them are the whole validation set's, not a mean over ranks of each one's.
+        jaccards = self.all_gather(torch.tensor(self._jaccards, dtype=torch.float64)).flatten()
+        self._jaccards.clear()
+        figures = validation_figures(jaccards.cpu().numpy())
+        self.log("val/accuracy", figures.pop("val/accuracy"), prog_bar=True, sync_dist=True)
+        self.log_dict(figures, sync_dist=True)
         images, predictions, truths = self._overlay
         log_epoch_overlay(
             self,
