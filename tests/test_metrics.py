@@ -9,6 +9,7 @@ from maskgd.metrics import (
     image_successes,
     jaccard,
     jaccard_matrix,
+    jaccards_within_angle,
     match_matrix,
     rectangle_match,
     top1_accuracy,
@@ -91,6 +92,9 @@ def test_match_any_of_several_truths():
     assert rectangle_match(Grasp(201, 199, 85, 42, 12), truths)
     assert not rectangle_match(Grasp(100, 100, 0, 40, 10), truths)
     assert match_matrix(as_array([Grasp(0, 0, 0, 40, 10)]), truths).tolist() == [[True, False]]
+    turned = Grasp(0, 0, MAX_ANGLE, 40, 10)  # overlaps the first truth, at the angle the metric refuses
+    assert jaccard(turned, truths[0]) > MIN_JACCARD
+    np.testing.assert_allclose(jaccards_within_angle([Grasp(0, 0, 0, 40, 10), turned], truths), [[1, 0], [0, 0]])
     assert not rectangle_match(Grasp(0, 0, 0, 40, 10), [])
 
 

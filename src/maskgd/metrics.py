@@ -49,6 +49,16 @@ def jaccard(a: Grasp, b: Grasp) -> float:
     return float(jaccard_matrix([a], [b])[0, 0])
 
 
+def jaccards_within_angle(
+    predictions: Iterable[Grasp] | np.ndarray, truths: Iterable[Grasp] | np.ndarray, max_angle: float = MAX_ANGLE
+) -> np.ndarray:
+    """``(N, M)``: the Jaccard index of prediction ``i`` with truth ``j`` where their angles differ by less
+    than ``max_angle``, 0 where they do not (the rectangle metric's two tests in one figure)."""
+    a, b = as_array(predictions), as_array(truths)
+    angles_close = angle_difference(a[:, None, 2], b[None, :, 2]) < max_angle
+    return np.where(angles_close, jaccard_matrix(a, b), 0.0)
+
+
 def match_matrix(
     predictions: Iterable[Grasp] | np.ndarray,
     truths: Iterable[Grasp] | np.ndarray,
@@ -56,9 +66,7 @@ def match_matrix(
     min_jaccard: float = MIN_JACCARD,
 ) -> np.ndarray:
     """``(N, M)`` booleans: prediction ``i`` matches truth ``j`` under the rectangle metric."""
-    a, b = as_array(predictions), as_array(truths)
-    angles_close = angle_difference(a[:, None, 2], b[None, :, 2]) < max_angle
-    return angles_close & (jaccard_matrix(a, b) > min_jaccard)
+    return jaccards_within_angle(predictions, truths, max_angle) > min_jaccard
 
 
 def rectangle_match(
@@ -93,9 +101,7 @@ def top1_jaccards(
     for i, (prediction, image_truths) in enumerate(zip(predictions, truths, strict=True)):
         if prediction is None or len(image_truths) == 0:
             continue
-        a, b = as_array([prediction]), as_array(image_truths)
-        angles_close = angle_difference(a[:, None, 2], b[None, :, 2]) < max_angle
-        nearest[i] = float(np.max(np.where(angles_close, jaccard_matrix(a, b), 0.0)))
+        nearest[i] = float(jaccards_within_angle([prediction], image_truths, max_angle).max())
     return nearest
 
 

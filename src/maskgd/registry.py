@@ -142,8 +142,12 @@ def measured_elsewhere(client: MlflowClient, names: list[str], split: str, prima
     """Those of ``names`` whose champion was measured on a split other than ``split``'s ``primary_test``
     (the split :func:`promote_evaluated` records): the champions to score on it before promoting."""
     here = _scored_on(split, primary_test)
-    measured = {name: champion(client, name) for name in names}
-    return [name for name, current in measured.items() if current is not None and current.tags.get(SPLIT_TAG) != here]
+    elsewhere = []
+    for name in names:
+        current = champion(client, name)
+        if current is not None and current.tags.get(SPLIT_TAG) != here:
+            elsewhere.append(name)
+    return elsewhere
 
 
 def promote(client: MlflowClient, name: str, version: str) -> None:
