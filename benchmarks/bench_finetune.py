@@ -41,7 +41,7 @@ from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 
-from bench_real_frames import stage_methods
+from bench_real_frames import stage_checkpoint, stage_methods
 from common import REPO, clone_env, context, timed_dvc
 
 PROFILE = REPO / "profiles" / "finetune.yaml"
@@ -100,7 +100,7 @@ def held_out(project: Path, settings: dict, test_ids: list[str], scratch: Path, 
     frames = RealFrameSet("held_out", project / source["path"], source["format"], source["crop"], grouping, "test")
     stage, bins = params["evaluate"], params["train_grasp"]["model"]["angle_bins"]
     models = project / "models"
-    whole_image = load_trained(GraspLitModule, models / "grasp_whole_image" / checkpoint).model
+    whole_image = load_trained(GraspLitModule, stage_checkpoint(models / "grasp_whole_image", checkpoint)).model
     pipeline, methods = stage_methods(models, stage, bins, whole_image, checkpoint=checkpoint)
     return rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
 

@@ -74,6 +74,13 @@ WITH_TRUE_MASKS = ("maskgd", "maskgd_gt_mask", "whole_image", "heuristic_gt_mask
 WITHOUT_TRUE_MASKS = ("maskgd", "whole_image", "heuristic")
 
 
+def stage_checkpoint(folder: Path, name: str) -> Path:
+    """A training stage's ``name`` checkpoint in ``folder``. A training that ran no epoch (``max_epochs:
+    0``, which keeps the parent) leaves no ``last.ckpt``: its last weights are its start, ``best.ckpt``."""
+    path = folder / name
+    return path if path.exists() or name != "last.ckpt" else folder / "best.ckpt"
+
+
 def stage_methods(
     models: Path,
     stage: dict,
@@ -88,7 +95,8 @@ def stage_methods(
     opening-check ``weight`` or count of quarter ``turns``."""
     turns = stage["turns"] if turns is None else turns
     opening = OpeningCheckConfig(**(stage["opening_check"] | ({} if weight is None else {"weight": weight})))
-    segmenter, detector = models / "segmenter" / checkpoint, models / "grasp" / checkpoint
+    segmenter = stage_checkpoint(models / "segmenter", checkpoint)
+    detector = stage_checkpoint(models / "grasp", checkpoint)
     pipeline = Pipeline.from_checkpoints(segmenter, detector, turns=turns, opening=opening)
     return pipeline, Methods(bins, pipeline.detect, QuarterTurnEnsemble(whole_image, turns, bins), stage["heuristic"])
 

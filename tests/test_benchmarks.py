@@ -14,6 +14,7 @@ from maskgd.tracking import use_store
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import bench_finetune  # noqa: E402
+import bench_real_frames  # noqa: E402
 import bench_suite  # noqa: E402
 import common  # noqa: E402
 
@@ -102,3 +103,14 @@ def test_fine_tuning_experiments_leave_the_clone_as_its_own_run_left_it(tmp_path
     assert " M data.txt.dvc" in status.splitlines()  # uncommitted, as the run left it
     aliases = client.get_registered_model("maskgd-grasp").aliases
     assert {alias: str(version) for alias, version in aliases.items()} == {"champion": "1"}
+
+
+def test_the_last_weights_of_a_training_that_ran_no_epoch_are_its_start(tmp_path):
+    trained, kept = tmp_path / "grasp", tmp_path / "segmenter"
+    for folder, names in ((trained, ("best.ckpt", "last.ckpt")), (kept, ("best.ckpt",))):
+        folder.mkdir()
+        for name in names:
+            (folder / name).write_bytes(b"")
+    assert bench_real_frames.stage_checkpoint(trained, "last.ckpt") == trained / "last.ckpt"
+    assert bench_real_frames.stage_checkpoint(kept, "last.ckpt") == kept / "best.ckpt"
+    assert bench_real_frames.stage_checkpoint(kept, "best.ckpt") == kept / "best.ckpt"
