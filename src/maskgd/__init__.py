@@ -8,7 +8,7 @@ __all__ = ["Pipeline"]
 
 
 def __getattr__(name: str):
-    # Lazily, so that `maskgd synthesize` and the data readers do not import torch.
+    # Lazily, so that `maskgd synthesize` and the data stages do not import Lightning and the models.
     if name == "Pipeline":
         from maskgd.pipeline import Pipeline
 
