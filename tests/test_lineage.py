@@ -143,10 +143,13 @@ def test_a_frozen_part_waits_for_its_epoch(prepared_root):
     assert moved(second, first, "encoder.")  # thawed: it trains with the rest, in the same optimizer
 
 
-@pytest.mark.parametrize("mode, kept", [("min", False), ("max", True)])
-def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(prepared_root, tmp_path, mode, kept):
+@pytest.mark.parametrize("mode, epochs, kept", [("min", 1, False), ("max", 1, True), ("min", 0, True)])
+def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(
+    prepared_root, tmp_path, mode, epochs, kept
+):
     # Training lowers the validation loss from these random weights: monitored for its minimum an epoch
-    # beats the start; monitored for its maximum (as though lower were worse) none does.
+    # beats the start; monitored for its maximum (as though lower were worse) none does. With no epoch
+    # (max_epochs 0: fine-tune only the other model) nothing can beat it.
     module = tiny_segmenter(seed=0)
     start = {name: p.detach().clone() for name, p in module.model.state_dict().items()}
     result = fit(
@@ -155,7 +158,7 @@ def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(p
         tmp_path,
         settings={"mode": mode},
         trainer_config=TrainerConfig(),
-        max_epochs=1,
+        max_epochs=epochs,
         monitor="val/loss",
         mode=mode,
         start_competes=True,
