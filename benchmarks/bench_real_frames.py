@@ -78,7 +78,9 @@ def stage_checkpoint(folder: Path, name: str) -> Path:
     """A training stage's ``name`` checkpoint in ``folder``. A training that ran no epoch (``max_epochs:
     0``, which keeps the parent) leaves no ``last.ckpt``: its last weights are its start, ``best.ckpt``."""
     path = folder / name
-    return path if path.exists() or name != "last.ckpt" else folder / "best.ckpt"
+    if name == "last.ckpt" and not path.exists():
+        return folder / "best.ckpt"
+    return path
 
 
 def stage_methods(
