@@ -253,6 +253,7 @@ def test_data_versions_push_to_and_pull_from_a_remote(project, tmp_path):
     assert len(list((project / "data/raw/synthetic").rglob("pcd*r.png"))) == 10
 
 
+@pytest.mark.slow  # 25-35 s of DVC and a download stage's imports; the default lane neared its 8 minutes
 def test_switching_dataset_is_one_parameter(project, jacquard_root):
     params = yaml.safe_load((project / "params.yaml").read_text())
     params["dataset"] = "jacquard_samples"
