@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from skimage.measure import ransac
 from threadpoolctl import threadpool_info
 
 import maskgd.table
@@ -65,6 +66,24 @@ def test_same_depth_same_surface():
     assert np.array_equal(fit_table(depth).coefficients, fit_table(depth).coefficients)
 
 
+@pytest.mark.parametrize("columns, band", [(maskgd.table._CUBIC, 0.01), (maskgd.table._PLANE, 0.03)])
+def test_batched_consensus_is_scikit_images_ransac(columns, band):
+    """The fit scores RANSAC's samples a block at a time for speed; it must keep scikit-image's draws,
+    choice and stopping rule: the same inliers on a noisy board with a box (where certainty stops the
+    draws early) and with a step to the floor beyond it, with few trials and with many."""
+    board, _, _ = oblique_range_image(30.0, 0.04)
+    board += np.random.default_rng(1).normal(0, 0.002, board.shape).astype(np.float32)
+    stepped = board.copy()
+    stepped[:, 250:] += 0.2
+    rows, cols = np.mgrid[0:240:4, 0:320:4]
+    terms = maskgd.table._terms(cols.ravel().astype(float), rows.ravel().astype(float), board.shape)[:, columns]
+    for depth in (board, stepped):
+        depths = depth[::4, ::4].ravel().astype(np.float64)
+        for trials in (7, 300):
+            _, expected = ransac((terms, depths), maskgd.table.Surface, len(columns), band, max_trials=trials, rng=0)
+            assert np.array_equal(maskgd.table._consensus(terms, depths, band, trials), expected)
+
+
 def test_unknown_depth_is_an_error():
     with pytest.raises(ValueError, match="fewer than 50 valid pixels"):
         fit_table(np.full((40, 40), np.nan, dtype=np.float32))
@@ -112,12 +131,12 @@ def test_the_fit_runs_openblas_on_one_thread(monkeypatch):
     ran at half its speed: the fit holds numpy's BLAS to one thread, and lets it go afterwards."""
     threads = []
 
-    def recording_ransac(*args, **kwargs):
+    def recording_consensus(*args, **kwargs):
         threads.extend(blas_threads())
-        return ransac(*args, **kwargs)
+        return consensus(*args, **kwargs)
 
-    ransac = maskgd.table.ransac
-    monkeypatch.setattr(maskgd.table, "ransac", recording_ransac)
+    consensus = maskgd.table._consensus
+    monkeypatch.setattr(maskgd.table, "_consensus", recording_consensus)
     depth, _, _ = oblique_range_image(20.0, 0.05)
     before = blas_threads()
     fit_table(depth)

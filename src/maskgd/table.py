@@ -6,10 +6,15 @@ Cornell's camera looks at the board obliquely, and its ``d.tiff`` files hold eac
 axis: a flat board then curves in both directions (on the official pcd0100 a plane fitted to the
 bare board leaves 23 mm of residual, so half the board stands "above" it, and a quadric leaves a
 quarter of it more than 5 mm off). A cubic in the pixel coordinates holds for range and depth alike
-and for any tilt a camera over a table has. It is found by RANSAC (scikit-image's, seeded, so
-the same image gives the same surface), since the object, the floor beyond the board's edge and a
-wall behind it must not pull the fit, then refined by least squares on its inliers
-(:func:`fit_table`).
+and for any tilt a camera over a table has. It is found by RANSAC, since the object, the floor
+beyond the board's edge and a wall behind it must not pull the fit, then refined by least squares on
+its inliers (:func:`fit_table`).
+
+The RANSAC is scikit-image's (``skimage.measure.ransac``: its seeded draws, its choice of the best
+sample, its stopping rule) with the samples scored a block at a time (:func:`_consensus`): one batched
+solve and one matrix product per block instead of a least squares and a residual pass per sample. It
+finds the same inliers, so the same surface, on every frame measured (the 61 Cornell frames, 400
+synthetic views, the 28 Jacquard samples) in a little over half the time (``benchmarks/bench_table_fit.py``).
 """
 
 from __future__ import annotations
@@ -17,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from skimage.measure import ransac
 from threadpoolctl import ThreadpoolController
 
 # Grid points the surface is fitted on: about this many along the shorter side.
@@ -32,6 +36,8 @@ _BLAS = ThreadpoolController()
 _MIN_PIXELS = 50
 # A lower-order surface is preferred where it keeps this share of the cubic's inliers.
 _SIMPLER_SUPPORT = 0.99
+# RANSAC samples scored together: a block's residuals (6,400 grid points) stay in cache.
+_BLOCK = 32
 
 
 # The cubic's terms x^i y^j, i + j <= 3, and the lower-order ones among them.
@@ -106,6 +112,50 @@ def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> 
     return grown
 
 
+def _trials_needed(inliers: int, points: int, sample: int) -> float:
+    """Samples to draw before one of table points alone is certain (scikit-image's rule with its
+    default stop probability of 1, so certain as float64 sees it): more the fewer points fit."""
+    tiny = np.spacing(1)
+    if inliers == 0:
+        return np.inf
+    miss = np.clip(1 - (inliers / points) ** sample, tiny, 1 - tiny)
+    return float(np.ceil(np.log(tiny) / np.log(miss)))
+
+
+def _sample_fits(terms: np.ndarray, depths: np.ndarray, picks: np.ndarray) -> np.ndarray:
+    """Each sample's exact surface (a row of coefficients per row of ``picks``), NaN where a sample's
+    points fix none (they lie where the terms vanish together), which then holds no inlier."""
+    try:
+        return np.linalg.solve(terms[picks], depths[picks][..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        fits = [Surface.from_estimate(terms[pick], depths[pick]) for pick in picks]
+        return np.stack([np.full(terms.shape[1], np.nan) if fit is None else fit.coefficients for fit in fits])
+
+
+def _consensus(terms: np.ndarray, depths: np.ndarray, band: float, trials: int) -> np.ndarray | None:
+    """RANSAC's inliers: the points within ``band`` of the surface through the best of up to ``trials``
+    random samples of as many points as there are terms (more inliers, then less squared residual),
+    drawn and chosen as :func:`skimage.measure.ransac` does with ``rng=_SEED``; None if none holds one."""
+    points, size = terms.shape
+    rng = np.random.default_rng(_SEED)
+    best_count, best_sum, best = 0, np.inf, None
+    drawn, limit = 0, float(trials)
+    while drawn < limit:
+        picks = np.stack([rng.choice(points, size, replace=False) for _ in range(int(min(_BLOCK, limit - drawn)))])
+        residuals = np.abs(terms @ _sample_fits(terms, depths, picks).T - depths[:, None])
+        within = residuals < band
+        counts = np.count_nonzero(within, axis=0).tolist()
+        sums = np.einsum("ij,ij->j", residuals, residuals).tolist()
+        for trial, (count, squares) in enumerate(zip(counts, sums, strict=True)):
+            drawn += 1
+            if count > best_count or (count == best_count and squares < best_sum):
+                best_count, best_sum, best = count, squares, within[:, trial]
+                limit = min(limit, _trials_needed(best_count, points, size))
+            if drawn >= limit:
+                break
+    return best if best_count else None
+
+
 def fit_table(depth: np.ndarray, inlier_m: float = 0.005, trials: int = 300) -> TableSurface:
     """The table's surface in ``depth`` (metres; zero, negative or NaN where unknown), fitted on a
     grid of the frame from two starts, the one that ends with the more points within ``inlier_m``
@@ -128,14 +178,11 @@ def _fit_table(depth: np.ndarray, inlier_m: float, trials: int) -> TableSurface:
     terms = _terms(cols[valid].astype(np.float64), rows[valid].astype(np.float64), shape)
     depths = samples[valid]
     starts = []
-    cubic, cubic_inliers = ransac((terms, depths), Surface, len(_CUBIC), 2 * inlier_m, max_trials=trials, rng=_SEED)
-    if cubic is not None:
+    cubic_inliers = _consensus(terms, depths, 2 * inlier_m, trials)
+    if cubic_inliers is not None:
         starts.append(_grow(terms, depths, cubic_inliers, [(inlier_m, _CUBIC)] * 3))
-    plane_terms = terms[:, _PLANE]
-    plane, plane_inliers = ransac(
-        (plane_terms, depths), Surface, len(_PLANE), 6 * inlier_m, max_trials=trials, rng=_SEED
-    )
-    if plane is not None:
+    plane_inliers = _consensus(terms[:, _PLANE], depths, 6 * inlier_m, trials)
+    if plane_inliers is not None:
         ladder = [(3 * inlier_m, _QUADRIC), (1.6 * inlier_m, _CUBIC), (inlier_m, _CUBIC), (inlier_m, _CUBIC)]
         starts.append(_grow(terms, depths, plane_inliers, ladder))
     starts = [start for start in starts if start is not None]
