@@ -14,6 +14,7 @@ from maskgd.metrics import (
     rectangle_match,
     top1_accuracy,
     top1_jaccards,
+    top1_successes,
 )
 
 
@@ -126,4 +127,5 @@ def test_top1_jaccards_are_the_nearness_that_the_success_thresholds():
     truths = [[Grasp(*row) for row in random_grasps(rng, int(n))] for n in rng.integers(0, 4, 200)]
     successes = np.array([rectangle_match(p, t) for p, t in zip(predictions, truths, strict=True)])
     np.testing.assert_array_equal(image_successes(predictions, truths), successes)
-    np.testing.assert_array_equal(top1_jaccards(predictions, truths) > MIN_JACCARD, successes)
+    np.testing.assert_array_equal(top1_successes(top1_jaccards(predictions, truths)), successes)
+    assert top1_successes(np.array([MIN_JACCARD, np.nextafter(MIN_JACCARD, 1)])).tolist() == [False, True]

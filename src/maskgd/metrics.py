@@ -105,6 +105,11 @@ def top1_jaccards(
     return nearest
 
 
+def top1_successes(jaccards: np.ndarray, min_jaccard: float = MIN_JACCARD) -> np.ndarray:
+    """Which images' top-1 Jaccards (:func:`top1_jaccards`) make a success: those above ``min_jaccard``."""
+    return np.asarray(jaccards) > min_jaccard
+
+
 def image_successes(
     predictions: Sequence[Grasp | None],
     truths: Sequence[Sequence[Grasp]],
@@ -112,7 +117,7 @@ def image_successes(
     min_jaccard: float = MIN_JACCARD,
 ) -> np.ndarray:
     """Per image, whether its top-1 prediction (``None``: no credible grasp) matches a truth."""
-    return top1_jaccards(predictions, truths, max_angle) > min_jaccard
+    return top1_successes(top1_jaccards(predictions, truths, max_angle), min_jaccard)
 
 
 def top1_accuracy(

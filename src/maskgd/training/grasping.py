@@ -20,7 +20,7 @@ from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.grasp import Grasp, as_array, to_detection_targets
 from maskgd.masks import target_mask, whiten
-from maskgd.metrics import MIN_JACCARD, top1_jaccards
+from maskgd.metrics import top1_jaccards, top1_successes
 from maskgd.models.detector import DetectorConfig, build_detector, top1
 from maskgd.overlays import draw_grasps
 from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
@@ -139,7 +139,7 @@ def validation_figures(jaccards: np.ndarray) -> dict[str, float]:
     ``val/accuracy``, ``val/top1_jaccard`` (their mean) and :data:`MONITOR`, the accuracy with its ties
     broken by that mean. On a few validation views epochs tie (one view is 1/n of the accuracy) and which
     of them was kept moved held-out frames by several; the Jaccard term, under 1/n, never outweighs a view."""
-    accuracy = float(np.mean(jaccards > MIN_JACCARD)) if len(jaccards) else 0.0
+    accuracy = float(np.mean(top1_successes(jaccards))) if len(jaccards) else 0.0
     nearness = float(np.mean(jaccards)) if len(jaccards) else 0.0
     return {"val/accuracy": accuracy, "val/top1_jaccard": nearness, MONITOR: accuracy + nearness / (len(jaccards) + 1)}
 
@@ -217,6 +217,8 @@ class GraspLitModule(L.LightningModule):
         jaccards = self.all_gather(torch.tensor(self._jaccards, dtype=torch.float64)).flatten()
         self._jaccards.clear()
         figures = validation_figures(jaccards.cpu().numpy())
+        # Equal on every rank already, yet synced: Lightning warns of an epoch figure logged unsynced under
+        # DDP, and the reduce is of three numbers an epoch.
         self.log("val/accuracy", figures.pop("val/accuracy"), prog_bar=True, sync_dist=True)
         self.log_dict(figures, sync_dist=True)
         images, predictions, truths = self._overlay
