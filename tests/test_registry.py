@@ -54,6 +54,10 @@ def test_a_champion_measured_on_another_split_is_compared_by_its_score_on_this_o
     assert aliases(registry)["1"] == [CHAMPION]
     assert record_and_promote(registry, "m", "3", 0.75, "cornell:object_wise", champion_score=0.75).promoted
     assert measured_elsewhere(registry, ["m"], "cornell", "object_wise") == []
+    # The champion's score there stays on it, for `maskgd models` to show beside the newer versions'.
+    rows = {row["version"]: row for row in describe(registry)}
+    assert rows["1"]["scores_elsewhere"] == {"cornell:object_wise": "0.750000"}
+    assert rows["1"]["split"] == "synthetic:image_wise" and rows["3"]["scores_elsewhere"] == {}
 
 
 def test_evaluated_versions_are_scored_by_their_row_on_the_primary_test(mlflow_root):
@@ -79,8 +83,13 @@ def test_missing_versions_are_refused(registry, mlflow_root, capsys):
     assert "model 'm' has no version 9" in capsys.readouterr().err
     assert cli(["promote", "m", "2", "--root", str(mlflow_root)]) == 0
     assert aliases(registry)["2"] == [CHAMPION]
+    record_and_promote(registry, "m", "3", 0.80, "cornell:object_wise", champion_score=0.70)
     assert cli(["models", "--root", str(mlflow_root)]) == 0
-    assert "champion" in capsys.readouterr().out
+    listed = capsys.readouterr().out.splitlines()
+    # Version 2, the champion before version 3, scored 0.7 on version 3's split: listed under its row.
+    below = listed[[line.split()[:2] for line in listed].index(["m", "2"]) + 1]
+    assert below.split() == ["scored", "on", "0.7000", "cornell:object_wise"]
+    assert any(line.split()[:3] == ["m", "3", "challenger,champion"] for line in listed)
 
 
 def test_concurrent_promotions_leave_one_champion(registry):

@@ -52,6 +52,9 @@ def _models(args: argparse.Namespace) -> int:
         aliases = ",".join(row["aliases"]) or "-"
         parent = (row["parent"] or "-").removeprefix("models:/")
         print(f"{row['name']:<26} {row['version']:>7}  {aliases:<22} {score:>8}  {parent:<30}  {row['split'] or '-'}")
+        # A champion scored again where a fine-tuning was evaluated: its score beside the newer version's.
+        for split, elsewhere in row["scores_elsewhere"].items():
+            print(f"{'':<26} {'':>7}  {'scored on':<22} {float(elsewhere):>8.4f}  {'':<30}  {split}")
     return 0
 
 

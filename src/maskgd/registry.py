@@ -23,6 +23,8 @@ from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, PIPELINE, PIPELINE_RGB_ONL
 
 CHAMPION, CHALLENGER = "champion", "challenger"
 SCORE_TAG, SPLIT_TAG = "test_score", "test_split"
+# A champion's score on a split other than its own, where a later evaluation measured it: ``test_score:<split>``.
+SCORE_ON_TAG = f"{SCORE_TAG}:"
 # The row of the evaluation's tests each registered model is scored by; the segmenter: its mask IoU.
 EVALUATED_ROW = {
     GRASP: "maskgd",
@@ -91,8 +93,8 @@ def record_and_promote(
 ) -> Decision:
     """Tag ``version`` with its score on ``split``, make it the challenger, and the champion when it
     is at least as good as the champion on the same split. A champion measured on another split is
-    compared by ``champion_score``, its score on ``split`` measured by the caller; without one it is
-    replaced (the scores cannot be compared)."""
+    compared by ``champion_score``, its score on ``split`` measured by the caller (kept on the champion
+    as a :data:`SCORE_ON_TAG` tag); without one it is replaced (the scores cannot be compared)."""
     _version(client, name, version)
     for key, value in {SCORE_TAG: f"{score:.6f}", SPLIT_TAG: split, **(extra_tags or {})}.items():
         _write(lambda key=key, value=value: client.set_model_version_tag(name, str(version), key, value))
@@ -103,6 +105,9 @@ def record_and_promote(
         current_score = float(current.tags[SCORE_TAG])
     elif current is not None:
         current_score = champion_score
+        if champion_score is not None:
+            key, value = f"{SCORE_ON_TAG}{split}", f"{champion_score:.6f}"
+            _write(lambda: client.set_model_version_tag(name, str(current.version), key, value))
     promoted = (
         current is None or current_score is None or score >= current_score or str(current.version) == str(version)
     )
@@ -157,8 +162,9 @@ def promote(client: MlflowClient, name: str, version: str) -> None:
 
 
 def describe(client: MlflowClient) -> list[dict]:
-    """Every registered model and version with its aliases, score, split and parent (the version or
-    checkpoint it was fine-tuned from), newest first."""
+    """Every registered model and version with its aliases, score, split, parent (the version or
+    checkpoint it was fine-tuned from) and its scores on other splits as a champion (split -> score),
+    newest first."""
     rows = []
     for model in client.search_registered_models():
         # Search results leave aliases out: each version is read again in full.
@@ -173,6 +179,11 @@ def describe(client: MlflowClient) -> list[dict]:
                     "split": version.tags.get(SPLIT_TAG),
                     "run_id": version.run_id,
                     "parent": version.tags.get("parent.uri"),
+                    "scores_elsewhere": {
+                        key.removeprefix(SCORE_ON_TAG): value
+                        for key, value in sorted(version.tags.items())
+                        if key.startswith(SCORE_ON_TAG)
+                    },
                 }
             )
     return rows
