@@ -62,8 +62,8 @@ def _terms(cols: np.ndarray, rows: np.ndarray, shape: tuple[int, int]) -> np.nda
 
 @dataclass(frozen=True)
 class Surface:
-    """``depth = terms @ coefficients`` over the terms a fit used: what :func:`skimage.measure.ransac`
-    fits, its data ``(terms, depths)``."""
+    """``depth = terms @ coefficients`` over the terms a fit used: a least squares on ``(terms,
+    depths)``, as the refits (:func:`_grow`) and scikit-image's RANSAC fit it."""
 
     coefficients: np.ndarray
 
@@ -113,8 +113,8 @@ def _grow(terms: np.ndarray, depths: np.ndarray, inliers: np.ndarray, steps) -> 
 
 
 def _trials_needed(inliers: int, points: int, sample: int) -> float:
-    """Samples to draw before one of table points alone is certain (scikit-image's rule with its
-    default stop probability of 1, so certain as float64 sees it): more the fewer points fit."""
+    """Samples to draw before a sample of table points alone is certain to come (scikit-image's rule
+    with its default stop probability of 1, so certain as float64 sees it): more the fewer points fit."""
     tiny = np.spacing(1)
     if inliers == 0:
         return np.inf
