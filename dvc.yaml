@@ -35,7 +35,8 @@ stages:
     cmd: python pipelines/mask_label.py
     deps:
       - pipelines/mask_label.py
-      - src/maskgd/masks.py
+      - src/maskgd/labeller.py
+      - src/maskgd/masks.py  # GrabCut, which the labeller runs
       - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
       - data/raw/${dataset}
     params:

@@ -20,7 +20,8 @@ from skimage.measure import ransac
 from maskgd.data import read_cornell
 from maskgd.data.labelme import read_labelme_mask
 from maskgd.grasp import as_array, corners_from_array
-from maskgd.masks import LabellerConfig, label_mask, mask_iou
+from maskgd.labeller import LabellerConfig, label_mask
+from maskgd.masks import mask_iou
 from maskgd.table import Surface, table_height
 
 from common import REPO, context

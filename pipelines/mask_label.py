@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from maskgd.data import read_dataset
-from maskgd.masks import LabellerConfig, label_dataset, label_quality, labels_to_json
+from maskgd.labeller import LabellerConfig, label_dataset, label_quality, labels_to_json
 
 from common import dataset_params, load_params, write_json
 

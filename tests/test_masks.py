@@ -10,15 +10,8 @@ from maskgd.data import read_cornell, read_jacquard
 from maskgd.data.labelme import read_labelme_mask
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
 from maskgd.grasp import Grasp
-from maskgd.masks import (
-    LabellerConfig,
-    central_object_mask,
-    label_dataset,
-    label_mask,
-    label_quality,
-    mask_iou,
-    target_mask,
-)
+from maskgd.labeller import LabellerConfig, label_dataset, label_mask, label_quality
+from maskgd.masks import central_object_mask, mask_iou, target_mask
 
 
 def test_labeller_on_synthetic_scenes(synthetic_root):

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from maskgd.data import read_cornell
-from maskgd.masks import label_mask
+from maskgd.labeller import label_mask
 
 from conftest import dvc, make_project, set_param
 

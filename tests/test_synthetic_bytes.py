@@ -36,7 +36,7 @@ STAGES = textwrap.dedent(
     from maskgd.data import read_cornell
     from maskgd.data.prepared import MaskChoice, prepare_part
     from maskgd.data.synthetic import BACKGROUND_FAMILIES, SyntheticConfig, generate, generate_multi_object, make_table
-    from maskgd.masks import LabellerConfig, label_dataset
+    from maskgd.labeller import LabellerConfig, label_dataset
 
     def main():
         out = Path(sys.argv[1])
