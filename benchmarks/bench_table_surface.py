@@ -74,7 +74,7 @@ def main() -> None:
         labels.append((label.mask.sum(), label.confidence, "depth" in label.cues))
         outline = OUTLINES / f"pcd{entry.sample_id}r.json"
         if outline.exists():
-            outline_ious[entry.sample_id] = round(mask_iou(label.mask, read_labelme_mask(outline)), 3)
+            outline_ious[entry.sample_id] = mask_iou(label.mask, read_labelme_mask(outline))
     areas = np.array([area for area, _, _ in labels])
     confidences = np.array([confidence for _, confidence, _ in labels])
     threshold = 0.6  # params.yaml's mask_label.confidence_threshold
@@ -91,8 +91,9 @@ def main() -> None:
             "mean_confidence": round(float(confidences.mean()), 3),
             "flagged": int(np.sum(confidences < threshold)),
             "by_colour_alone": int(sum(not used_depth for _, _, used_depth in labels)),
-            "iou_against_hand_outlines": outline_ious,
-            "mean_iou_against_hand_outlines": round(float(np.mean(list(outline_ious.values()))), 3),
+            # The mean of the IoUs themselves, not of their rounded figures (which put 0.9105 at 0.91).
+            "iou_against_hand_outlines": {frame: round(iou, 3) for frame, iou in outline_ious.items()},
+            "mean_iou_against_hand_outlines": round(float(np.mean(list(outline_ious.values()))), 4),
         },
         "seconds": round(time.perf_counter() - start, 1),
     }
