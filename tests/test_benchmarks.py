@@ -7,13 +7,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from maskgd.baselines import principal_axis_grasp
 from maskgd.tracking import use_store
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import bench_finetune  # noqa: E402
+import bench_heuristic  # noqa: E402
 import bench_real_frames  # noqa: E402
 import bench_suite  # noqa: E402
 import common  # noqa: E402
@@ -114,3 +117,15 @@ def test_the_last_weights_of_a_training_that_ran_no_epoch_are_its_start(tmp_path
     assert bench_real_frames.stage_checkpoint(trained, "last.ckpt") == trained / "last.ckpt"
     assert bench_real_frames.stage_checkpoint(kept, "last.ckpt") == kept / "best.ckpt"
     assert bench_real_frames.stage_checkpoint(kept, "best.ckpt") == kept / "best.ckpt"
+
+
+def test_each_heuristic_rectangle_is_paired_with_the_default_on_the_same_views():
+    bar = np.zeros((160, 160), dtype=bool)
+    bar[75:85, 50:110] = True  # a 60 x 10 bar: the heuristic closes across it, at its centre
+    part = {"truths": [[principal_axis_grasp(bar, opening=20, jaw=10)]], "target_masks": [bar]}
+    results = bench_heuristic.compare_sizes({"real:bars": (part, ["bar"])}, [(20, 10), (60, 40)], default=(20, 10))
+    sizes = results["real:bars"]["sizes"]
+    assert results["real:bars"]["views"] == 1 and results["real:bars"]["objects"] == 1
+    assert sizes["20x10"] == {"accuracy": 1.0, "right": 1, "minus_default": [0.0, 0.0, 0.0]}
+    # Jaccard 200 / 2400 with the label: a miss, one view fewer than the default's.
+    assert sizes["60x40"]["right"] == 0 and sizes["60x40"]["minus_default"] == [-1.0, -1.0, -1.0]
