@@ -11,6 +11,10 @@ fine-tuned versions carry, whether the evaluate stage promoted each (against its
 same test part), the last epochs' figures on the held-out frames (``last_epochs``: what the checkpoint
 chosen on validation is read against), which frames trained, validated and tested, and (``zero_shot``)
 the clone's own models on the same held-out frames, scored as the evaluate stage scores real frames.
+``held_out`` scores each run's chosen epochs the same way, and every such column lists each frame's hit
+per method (``per_frame``), so that ``differences`` pairs them over the held-out objects (fine-tuned
+Mask-GD against zero-shot and against the whole-image detector fine-tuned the same way) and
+``compare_knobs.py`` pairs two runs of this script (a setting against the recipe) frame by frame.
 The clone is left as it was found: its files, models and registry aliases.
 
     python benchmarks/bench_finetune.py DIR
@@ -35,7 +39,8 @@ import yaml
 
 from maskgd.data import read_dataset
 from maskgd.data.grouping import group_objects
-from maskgd.evaluation import RealFrameSet, score_real_frames
+from maskgd.evaluation import RealFrameSet, load_real_frames, score_real_frames
+from maskgd.metrics import image_successes, paired_difference
 from maskgd.registry import CHAMPION
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
 from maskgd.training.grasping import GraspLitModule
@@ -102,7 +107,36 @@ def held_out(project: Path, settings: dict, test_ids: list[str], scratch: Path, 
     models = project / "models"
     whole_image = load_trained(GraspLitModule, stage_checkpoint(models / "grasp_whole_image", checkpoint)).model
     pipeline, methods = stage_methods(models, stage, bins, whole_image, checkpoint=checkpoint)
-    return rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
+    block = rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
+    # Each frame's hit per method, so that two columns or two runs can be paired frame by frame.
+    part = load_real_frames(frames, pipeline.view, pipeline.segmenter)
+    hits = {method: image_successes(grasps, part["truths"]) for method, grasps in methods.predict_all(part).items()}
+    block["per_frame"] = [
+        [frame, obj, {method: bool(h[i]) for method, h in hits.items()}]
+        for i, (frame, obj) in enumerate(zip(part["sample_ids"], part["object_ids"], strict=True))
+    ]
+    return block
+
+
+# The differences each run is read by, paired over the held-out objects: (column, method) minus (column,
+# method), a column being a run's chosen epochs (``held_out``) or the champions (``zero_shot``).
+DIFFERENCES = {
+    "maskgd_minus_zero_shot": (("held_out", "maskgd"), ("zero_shot", "maskgd")),
+    "maskgd_minus_whole_image": (("held_out", "maskgd"), ("held_out", "whole_image")),
+    "whole_image_minus_zero_shot": (("held_out", "whole_image"), ("zero_shot", "whole_image")),
+}
+
+
+def paired_differences(run: dict, zero_shot: dict) -> dict:
+    """A run's :data:`DIFFERENCES` in points, each ``[difference, low, high]`` (95%, objects resampled)."""
+    columns = {"held_out": run["held_out"]["per_frame"], "zero_shot": zero_shot["per_frame"]}
+    objects = [obj for _, obj, _ in columns["held_out"]]
+    figures = {}
+    for name, ((first, a), (second, b)) in DIFFERENCES.items():
+        hits_a = [hits[a] for _, _, hits in columns[first]]
+        hits_b = [hits[b] for _, _, hits in columns[second]]
+        figures[name] = [round(100 * value, 1) for value in paired_difference(hits_a, hits_b, groups=objects)]
+    return figures
 
 
 def results_of(project: Path, stages: dict, total: float) -> dict:
@@ -187,10 +221,13 @@ def main() -> None:
             results[name] = results_of(project, stages, total)
             split = json.loads((project / f"data/splits/{dataset}/split.json").read_text())
             test_ids = [frame for frames in split["test"].values() for frame in frames]
+            results[name]["held_out"] = held_out(project, settings, test_ids, Path(scratch))
             results[name]["last_epochs"] = held_out(project, settings, test_ids, Path(scratch), "last.ckpt")
         results["frames"] = {"train": split["train"], "val": split["val"], "test": split["test"]}
     with tempfile.TemporaryDirectory() as scratch:
         results["zero_shot"] = held_out(project, profile_settings(changes), test_ids, Path(scratch))
+    for name in arguments.runs:
+        results[name]["differences"] = paired_differences(results[name], results["zero_shot"])
     report = {"benchmark": f"fine-tuning on {dataset}", **context(), "changes": changes, "parents": pinned}
     report["results"] = results
     print(json.dumps(report, indent=2))

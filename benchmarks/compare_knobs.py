@@ -1,5 +1,6 @@
 """Two settings of ``bench_knobs.py``, paired: the difference each made on the same views of the other
-world and on the same real validation frames, with an interval that resamples objects.
+world and on the same real validation frames, with an interval that resamples objects; or two settings
+of ``bench_finetune.py`` (its outputs per fold, in the same order of folds) on the same held-out frames.
 
 Give each setting's outputs in the same order of training seeds (``--base`` the default's, ``--other``
 the change's). The seeds are pooled view by view: a world view or a real frame counts once per seed, and
@@ -24,11 +25,13 @@ from common import context
 
 
 def paired_rows(base: list[dict], other: list[dict]) -> dict[str, tuple[list, list, list]]:
-    """Per measure (``world``, ``world_predicted``, ``real:<set>``), the two settings' values on the same
-    views and seeds, and each view's object, from per-seed outputs of ``bench_knobs.py``."""
+    """Per measure (``world``, ``world_predicted``, ``real:<set>``; for ``bench_finetune.py``,
+    ``<run>:<method>`` on the held-out frames), the two settings' values on the same views and seeds (or
+    folds), and each view's object, from per-seed outputs of ``bench_knobs.py`` or ``bench_finetune.py``."""
     measures: dict[str, tuple[list, list, list]] = {}
     for seed, (first, second) in enumerate(zip(base, other, strict=True)):
-        for name, (a, b) in _per_view(first["figures"], second["figures"]).items():
+        pairs = _held_out(first, second) if "results" in first else _per_view(first["figures"], second["figures"])
+        for name, (a, b) in pairs.items():
             if a.keys() != b.keys():
                 raise ValueError(f"{name}, seed {seed}: the two runs scored different views")
             values = measures.setdefault(name, ([], [], []))
@@ -49,6 +52,20 @@ def _per_view(first: dict, second: dict) -> dict[str, tuple[dict, dict]]:
             {frame: (obj, float(hit)) for frame, obj, hit in f["real_validation"][name]["per_frame"]}
             for f in (first, second)
         )
+    return views
+
+
+def _held_out(first: dict, second: dict) -> dict[str, tuple[dict, dict]]:
+    """Each run and method of two ``bench_finetune.py`` outputs, frame by frame on the held-out frames."""
+    views = {}
+    for run in first["results"].keys() & second["results"].keys():
+        columns = [output["results"][run].get("held_out", {}).get("per_frame") for output in (first, second)]
+        if None in columns:
+            continue
+        for method in columns[0][0][2]:
+            views[f"{run}:{method}"] = tuple(
+                {frame: (obj, float(hits[method])) for frame, obj, hits in column} for column in columns
+            )
     return views
 
 

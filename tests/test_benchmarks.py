@@ -20,6 +20,7 @@ import bench_heuristic  # noqa: E402
 import bench_real_frames  # noqa: E402
 import bench_suite  # noqa: E402
 import common  # noqa: E402
+import compare_knobs  # noqa: E402
 
 
 @pytest.fixture
@@ -129,3 +130,25 @@ def test_each_heuristic_rectangle_is_paired_with_the_default_on_the_same_views()
     assert sizes["20x10"] == {"accuracy": 1.0, "right": 1, "minus_default": [0.0, 0.0, 0.0]}
     # Jaccard 200 / 2400 with the label: a miss, one view fewer than the default's.
     assert sizes["60x40"]["right"] == 0 and sizes["60x40"]["minus_default"] == [-1.0, -1.0, -1.0]
+
+
+def _fine_tuning(hits: dict[str, list[bool]]) -> dict:
+    """A bench_finetune.py column: frames 0-3 of objects a, a, b, b and each method's hits."""
+    frames = [("f0", "a"), ("f1", "a"), ("f2", "b"), ("f3", "b")]
+    return {"per_frame": [[f, o, {m: h[i] for m, h in hits.items()}] for i, (f, o) in enumerate(frames)]}
+
+
+def test_a_fine_tuning_is_paired_with_zero_shot_and_the_whole_image_detector_frame_by_frame():
+    run = {"held_out": _fine_tuning({"maskgd": [True, True, True, False], "whole_image": [True, False, True, False]})}
+    zero_shot = _fine_tuning({"maskgd": [True, True, True, False], "whole_image": [False, False, False, False]})
+    differences = bench_finetune.paired_differences(run, zero_shot)
+    assert differences["maskgd_minus_zero_shot"] == [0.0, 0.0, 0.0]
+    assert differences["maskgd_minus_whole_image"][0] == 25.0
+    assert differences["whole_image_minus_zero_shot"][0] == 50.0
+
+
+def test_two_fine_tunings_pair_on_their_held_out_frames_per_run_and_method():
+    base = {"results": {"fine_tuned": {"held_out": _fine_tuning({"maskgd": [True, False, False, True]})}}}
+    other = {"results": {"fine_tuned": {"held_out": _fine_tuning({"maskgd": [True, True, False, True]})}}}
+    a, b, objects = compare_knobs.paired_rows([base], [other])["fine_tuned:maskgd"]
+    assert (sum(a), sum(b), objects) == (2.0, 3.0, ["a", "a", "b", "b"])
