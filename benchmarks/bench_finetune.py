@@ -39,7 +39,7 @@ import yaml
 
 from maskgd.data import read_dataset
 from maskgd.data.grouping import group_objects
-from maskgd.evaluation import RealFrameSet, load_real_frames, score_real_frames
+from maskgd.evaluation import RealFrameSet, load_real_frames, score_methods
 from maskgd.metrics import image_successes, paired_difference
 from maskgd.registry import CHAMPION
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, SEGMENTER, use_store
@@ -107,10 +107,12 @@ def held_out(project: Path, settings: dict, test_ids: list[str], scratch: Path, 
     models = project / "models"
     whole_image = load_trained(GraspLitModule, stage_checkpoint(models / "grasp_whole_image", checkpoint)).model
     pipeline, methods = stage_methods(models, stage, bins, whole_image, checkpoint=checkpoint)
-    block = rows_of(score_real_frames(methods, frames, pipeline, stage["seed"]))
-    # Each frame's hit per method, so that two columns or two runs can be paired frame by frame.
+    # The frames read, masked and predicted once: the rows as score_real_frames scores them (its
+    # score_methods), and each frame's hit per method, so that columns and runs pair frame by frame.
     part = load_real_frames(frames, pipeline.view, pipeline.segmenter)
-    hits = {method: image_successes(grasps, part["truths"]) for method, grasps in methods.predict_all(part).items()}
+    predictions = methods.predict_all(part)
+    block = rows_of(score_methods(predictions, part["truths"], stage["seed"], part["object_ids"]))
+    hits = {method: image_successes(grasps, part["truths"]) for method, grasps in predictions.items()}
     block["per_frame"] = [
         [frame, obj, {method: bool(h[i]) for method, h in hits.items()}]
         for i, (frame, obj) in enumerate(zip(part["sample_ids"], part["object_ids"], strict=True))

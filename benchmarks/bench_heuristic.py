@@ -15,29 +15,26 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from maskgd.data.prepared import read_view_config
-from maskgd.evaluation import Methods, load_real_frames, real_frame_sets
+from maskgd.evaluation import Methods
 from maskgd.metrics import image_successes, paired_difference
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
-from bench_knobs import WORLD_PARTS, read_parts, read_world
+from bench_knobs import WORLD_PARTS, read_parts, read_world, validation_frames
 from common import context
 
 # Each measure: the masks the heuristic reads (a row of maskgd.evaluation.ROWS).
 WORLD_ROWS = {"world": "heuristic_gt_mask", "world_predicted": "heuristic"}
 
 
-def validation_parts(project: Path, world: Path) -> dict[str, tuple[dict, list]]:
+def validation_parts(project: Path, params: dict, world: Path) -> dict[str, tuple[dict, list]]:
     """Per measure, a part to score and each of its views' object: the world's views (true masks and
     the project's segmenter's, predicted once) and each grouped real set's validation frames."""
-    params = yaml.safe_load((project / "params.yaml").read_text())
     segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval()
     _, world_prepared = read_world(world)
     loaded = read_parts(world_prepared, WORLD_PARTS, segmenter)
@@ -48,11 +45,9 @@ def validation_parts(project: Path, world: Path) -> dict[str, tuple[dict, list]]
             world_part.setdefault(key, []).extend(part[key])
         objects += [r.object_id for r in records]
     parts = {name: (world_part, objects) for name in WORLD_ROWS}
-    view = read_view_config(project / "data/prepared" / params["dataset"])
-    for frames in real_frame_sets(params["evaluate"]["real_frames"], project):
-        if frames.objects is not None:
-            data = load_real_frames(replace(frames, role="validation"), view, segmenter)
-            parts[f"real:{frames.name}"] = (data, data["object_ids"])
+    prepared = project / "data/prepared" / params["dataset"]
+    for name, data in validation_frames(project, params, prepared, segmenter).items():
+        parts[f"real:{name}"] = (data, data["object_ids"])
     return parts
 
 
@@ -91,7 +86,7 @@ def main() -> None:
     params = yaml.safe_load((args.project / "params.yaml").read_text())
     default = (float(params["evaluate"]["heuristic"]["opening"]), float(params["evaluate"]["heuristic"]["jaw"]))
     sizes = list(itertools.product(args.openings, args.jaws))
-    results = compare_sizes(validation_parts(args.project, args.world), sizes, default)
+    results = compare_sizes(validation_parts(args.project, params, args.world), sizes, default)
     header = {"benchmark": "the heuristic's rectangle on validation data", **context(), "default": default}
     print(json.dumps(header | {"results": results}, indent=1))
 

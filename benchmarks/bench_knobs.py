@@ -264,24 +264,30 @@ def grasp_figures(
     return figures
 
 
+def validation_frames(project: Path, params: dict, prepared: Path, segmenter) -> dict[str, dict]:
+    """Per set of ``evaluate.real_frames`` with a grouping file, its validation objects' frames (those kept
+    apart from the reported ones) as a part, framed as ``prepared``'s views and masked by ``segmenter``."""
+    return {
+        frames.name: load_real_frames(replace(frames, role="validation"), read_view_config(prepared), segmenter)
+        for frames in real_frame_sets(params["evaluate"]["real_frames"], project)
+        if frames.objects is not None
+    }
+
+
 def real_validation_hits(
     methods: Methods, rows: tuple[str, ...], segmenter, project: Path, params: dict, prepared: Path
 ) -> dict:
     """The hits of each of ``rows`` that the frames allow (Mask-GD: one look, no opening check), the
     heuristic's on ``segmenter``'s masks among them, on the validation objects' frames of each real set
     with a grouping file, frame by frame for the first row."""
-    evaluate = params["evaluate"]
-    methods = replace(methods, heuristic=evaluate["heuristic"])
+    methods = replace(methods, heuristic=params["evaluate"]["heuristic"])
     figures = {}
-    for frames in real_frame_sets(evaluate["real_frames"], project):
-        if frames.objects is None:
-            continue
-        data = load_real_frames(replace(frames, role="validation"), read_view_config(prepared), segmenter)
+    for name, data in validation_frames(project, params, prepared, segmenter).items():
         hits = {
-            name: image_successes(methods.predict(name, data), data["truths"]) for name in rows if ROWS[name][1] in data
+            row: image_successes(methods.predict(row, data), data["truths"]) for row in rows if ROWS[row][1] in data
         }
-        figures[frames.name] = {
-            **{name: int(np.sum(h)) for name, h in hits.items()},
+        figures[name] = {
+            **{row: int(np.sum(h)) for row, h in hits.items()},
             "frames": len(data["truths"]),
             "per_frame": [
                 [frame, obj, bool(hit)]
