@@ -279,15 +279,6 @@ def test_a_rings_labels_go_all_round_its_rim():
         assert gaps.max() < 45, f"image {scene.image_id}: no label over {gaps.max():.0f} degrees of the rim"
 
 
-def test_wire_objects_are_closed_on_one_bar_more_tightly_than_a_pen():
-    # What wire objects are there to teach: real labels close on one thin part (a spectacles' rim, a
-    # rack's bar) with an opening a little wider than it, narrower than the generator's other shapes give.
-    margin = SyntheticConfig().finger_margin
-    wires = [np.median([g.w for g in scene.grasps]) for scene in scenes_of("wire")]
-    pens = [np.median([g.w for g in scene.grasps]) for scene in scenes_of("pen")]
-    assert 2 * margin < max(wires) < min(pens), (wires, pens)
-
-
 def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(tmp_path):
     config = SyntheticConfig(images=100)
     summary = generate_multi_object(tmp_path / "multi", config, scenes=6, object_ids=range(80, 100))

@@ -2,13 +2,10 @@
 
 Shapes are chosen so that a grasp is not simply the centroid closed across the principal axis: L, T
 and U shapes, rings and mugs whose centroid lies off the object or on a part too wide to grasp, tools
-with a head and a shaft, alongside boxes, discs, bars and irregular polygons; pens, thin and barely
+with a head and a shaft, alongside boxes, discs, bars and irregular polygons; and pens, thin and barely
 raised (a marker lies 1-2 cm high), which a height channel hardly shows, so that the segmenter learns to
-find an object by its colours too, as Cornell's pens and markers need; and wire objects, a frame of bars
-or two rims 3-6 px wide (a rack, a hanger, spectacles), whose grasps close tightly on one bar, so that
-the detector learns openings as narrow as real labels give thin parts (the other shapes' narrowest, a
-pen and a mug's handle, are 7-14 px wide). Each object has its own size and proportions, so a
-fixed-size rectangle fits only some of them.
+find an object by its colours too, as Cornell's pens and markers need. Each object has its own size and
+proportions, so a fixed-size rectangle fits only some of them.
 """
 
 from __future__ import annotations
@@ -20,15 +17,12 @@ import numpy as np
 from maskgd.data.synthetic.config import OBJECT, SyntheticConfig, stream
 from maskgd.data.synthetic.drawing import COLS, ROWS, hsv_colour
 
-SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen", "wire")
+SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen")
 # Shapes whose grasps lie off the centroid or off the principal axis are drawn twice as often, and pens,
-# whose height is the hardest to see, and wire objects, whose parts are the thinnest.
-_SHAPE_WEIGHTS = np.array([1, 1, 1, 2, 1, 2, 1, 2, 2, 2, 1, 2, 2], dtype=np.float64) / 20
-# A wire object's bars, in pixels before the object's scale (0.7-1.35): 2-8 px as drawn.
-_WIRE_WIDTH = (3.0, 6.0)
-# Heights above the table, in metres: a phone to a mug; a pen's is its diameter; a wire object lies low.
-_HEIGHT_M = {"pen": (0.007, 0.016), "wire": (0.01, 0.04)}
-_DEFAULT_HEIGHT_M = (0.01, 0.08)
+# whose height is the hardest to see.
+_SHAPE_WEIGHTS = np.array([1, 1, 1, 2, 1, 2, 1, 2, 2, 2, 1, 2], dtype=np.float64) / 18
+# A pen's height above the table is its diameter, in metres.
+_PEN_HEIGHT_M = (0.007, 0.016)
 
 
 @dataclass(frozen=True)
@@ -121,18 +115,6 @@ def shape_parts(shape: str, rng: np.random.Generator) -> list[np.ndarray]:
     if shape == "pen":  # a thin shaft and a slightly wider cap over one end
         shaft, width, cap = rng.uniform(70, 150), rng.uniform(7, 14), rng.uniform(15, 30)
         return [rectangle(shaft, width), rectangle(cap, width + rng.uniform(1, 4), (shaft - cap) / 2, 0)]
-    if shape == "wire":
-        bar = rng.uniform(*_WIRE_WIDTH)
-        if rng.random() < 0.5:  # a frame of bars, with up to two bars across it
-            length, width = rng.uniform(80, 150), rng.uniform(40, 90)
-            across = np.linspace(-(length - bar) / 2, (length - bar) / 2, int(rng.integers(0, 3)) + 2)
-            sides = [rectangle(length, bar, 0, side * (width - bar) / 2) for side in (-1, 1)]
-            return sides + [rectangle(bar, width, x, 0) for x in across]
-        # two rims and the bridge between them (spectacles)
-        radius, gap = rng.uniform(20, 32), rng.uniform(8, 18)
-        rim = annulus(radius, radius - bar)
-        rims = [segment + [side * (radius + gap / 2), 0] for side in (-1, 1) for segment in rim]
-        return rims + [rectangle(gap + 2 * bar, bar)]
     if shape == "polygon":
         count = int(rng.integers(5, 10))
         angles = np.sort(rng.uniform(0, 2 * np.pi, count))
@@ -164,7 +146,7 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
         colour=colour,
         second_colour=hsv_colour(rng, (0.2, 1.0), (0.2, 0.8)),
         texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
-        height_m=float(rng.uniform(*_HEIGHT_M.get(shape, _DEFAULT_HEIGHT_M))),
+        height_m=float(rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)),  # a phone to a mug
     )
 
 
