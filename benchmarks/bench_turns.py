@@ -24,9 +24,9 @@ import numpy as np
 import torch
 import yaml
 
-from maskgd.data.images import to_tensor
 from maskgd.evaluation import MemoisedDetector, Methods, predicted_part, read_part
 from maskgd.metrics import image_successes
+from maskgd.models import to_tensor
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained

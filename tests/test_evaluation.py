@@ -13,7 +13,7 @@ import torch
 from maskgd.augment import View
 from maskgd.baselines import principal_axis_grasp
 from maskgd.data.cornell import read_cornell
-from maskgd.data.images import read_rgb, to_tensor
+from maskgd.data.images import read_rgb
 from maskgd.data.synthetic import SyntheticConfig, fill, generate_multi_object, read_scene_objects
 from maskgd.data.synthetic.objects import annulus
 from maskgd.evaluation import (
@@ -29,6 +29,7 @@ from maskgd.evaluation import (
 )
 from maskgd.grasp import Grasp, encode_angle
 from maskgd.metrics import accuracy_interval, paired_difference
+from maskgd.models import to_tensor
 from maskgd.prediction import DetectedObject, Prediction, ScoredGrasp
 
 TRUTHS = [[Grasp(50 + 10 * i, 60, 10.0 * i - 40, 30, 14)] for i in range(8)]

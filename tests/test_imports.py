@@ -5,6 +5,8 @@ import counts, wherever it sits)."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -112,3 +114,11 @@ def test_no_import_under_type_checking():
     _, trees = import_graph()
     hidden = {name: lines for name, tree in trees.items() if (lines := type_checking_imports(tree))}
     assert hidden == {}
+
+
+def test_the_readers_and_the_labeller_import_no_torch():
+    # Reading Cornell or Jacquard files and labelling masks needs numpy and OpenCV only; torch, a second
+    # to import, comes with the models (maskgd.models.to_tensor is where an image becomes a tensor).
+    code = "import sys, maskgd.data, maskgd.labeller; print('torch' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"

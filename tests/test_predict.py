@@ -27,8 +27,9 @@ from maskgd import Pipeline
 from maskgd.augment import ViewConfig, view_image
 from maskgd.cli import main as cli
 from maskgd.data import DatasetError, read_cornell
-from maskgd.data.images import read_depth, read_rgb, to_tensor, write_depth
+from maskgd.data.images import read_depth, read_rgb, write_depth
 from maskgd.masks import whiten
+from maskgd.models import to_tensor
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter, SegmenterConfig

@@ -29,8 +29,8 @@ from mlflow.exceptions import MlflowException
 from torch import nn
 
 from maskgd.augment import Framing, ViewConfig, view_image
-from maskgd.data.images import to_tensor
 from maskgd.masks import MIN_OBJECT_AREA, object_masks, whiten
+from maskgd.models import to_tensor
 from maskgd.models.detector import decode_detections
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter

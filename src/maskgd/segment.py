@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from maskgd.data.images import to_tensor, write_mask, write_rgb
+from maskgd.data.images import write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
 from maskgd.masks import central_object_mask, mask_iou, target_mask, whiten
+from maskgd.models import to_tensor
 from maskgd.models.segmenter import Segmenter
 from maskgd.table import table_height
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 
 from maskgd.data.sample import DatasetError
 
@@ -74,8 +73,3 @@ def check_same_size(path: Path, image: np.ndarray, shape: tuple[int, int]) -> No
         raise DatasetError(
             f"{path}: size {image.shape[1]}x{image.shape[0]} does not match the image's {shape[1]}x{shape[0]}"
         )
-
-
-def to_tensor(image: np.ndarray) -> torch.Tensor:
-    """An ``(H, W, 3)`` uint8 image as the ``(3, H, W)`` 0-1 float tensor the models take."""
-    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float() / 255.0

@@ -17,11 +17,11 @@ from torch import nn
 
 from maskgd.baselines import principal_axis_grasp
 from maskgd.data.cornell import read_cornell
-from maskgd.data.images import to_tensor
 from maskgd.data.synthetic import read_scene_objects
 from maskgd.grasp import Grasp
 from maskgd.masks import whiten
 from maskgd.metrics import rectangle_match
+from maskgd.models import to_tensor
 from maskgd.models.detector import top1
 from maskgd.models.segmenter import Segmenter
 from maskgd.pipeline import Pipeline
