@@ -13,9 +13,10 @@ must not read (the project's reported figures): the test views (the segmenter's 
 held-out family's views and, for the segmenter, each set of real frames of ``evaluate.real_frames``
 (there also the masks' share of the view, all a set without true masks gives). ``--augment
 key=value`` first re-makes the training views in a scratch folder with ``augment.augmentation``
-changed (the project's other data is linked, not copied). ``--world DIR`` scores the model on a world
-of another seed too (``benchmarks/bench_turns.py`` makes one): 406 views of objects that are neither
-training nor test objects, where a choice may look (the detector's top-1 on views whitened by their
+changed, or ``augment.copies`` (the views each training image gives), the project's other data linked,
+not copied. ``--world DIR`` scores the model on a world of another seed too
+(``benchmarks/bench_turns.py`` makes one): 406 views of objects that are neither training nor test
+objects, where a choice may look (the detector's top-1 on views whitened by their
 true masks and, for Mask-GD's, by the project's segmenter's; the segmenter's mask IoU, and the project's
 detector on the views whitened by its masks), view by view for ``compare_knobs.py``.
 ``--real-validation`` scores the detector on the validation objects' frames of each set of
@@ -102,9 +103,18 @@ def merged(base: dict, changes: dict) -> dict:
     return out
 
 
+def augment_changes(params: dict, augmentation: dict) -> dict:
+    """``--augment``'s settings as changes of the ``augment`` section: a key of the section itself
+    (``copies``) sets it, any other is one of ``augment.augmentation``."""
+    section = {key: value for key, value in augmentation.items() if key in params["augment"] and key != "augmentation"}
+    rest = {key: value for key, value in augmentation.items() if key not in section}
+    return section | ({"augmentation": rest} if rest else {})
+
+
 def remade_views(project: Path, params: dict, augmentation: dict, scratch: Path) -> Path:
-    """A scratch project whose training views the augment stage re-made with ``augmentation``."""
-    changed = merged(params, {"augment": {"augmentation": augmentation}})
+    """A scratch project whose training views the augment stage re-made with ``augmentation``
+    (:func:`augment_changes`)."""
+    changed = merged(params, {"augment": augment_changes(params, augmentation)})
     (scratch / "params.yaml").write_text(yaml.safe_dump(changed, sort_keys=False))
     (scratch / "data").mkdir()
     for folder in ("raw", "masks", "splits", "segmented"):
@@ -363,7 +373,7 @@ def main() -> None:
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
     if args.stage == "grasp":
         header["variant"] = args.variant
-    changed = {key: changes, "augment.augmentation": augmentation}
+    changed = {key: changes, "augment": augment_changes(params, augmentation)}
     print(json.dumps(header | {"changed": changed, "figures": figures}, indent=1))
 
 

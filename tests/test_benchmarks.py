@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import bench_finetune  # noqa: E402
 import bench_heuristic  # noqa: E402
+import bench_knobs  # noqa: E402
 import bench_real_frames  # noqa: E402
 import bench_suite  # noqa: E402
 import common  # noqa: E402
@@ -130,6 +131,16 @@ def test_each_heuristic_rectangle_is_paired_with_the_default_on_the_same_views()
     assert sizes["20x10"] == {"accuracy": 1.0, "right": 1, "minus_default": [0.0, 0.0, 0.0]}
     # Jaccard 200 / 2400 with the label: a miss, one view fewer than the default's.
     assert sizes["60x40"]["right"] == 0 and sizes["60x40"]["minus_default"] == [-1.0, -1.0, -1.0]
+
+
+def test_a_knobs_augment_setting_changes_the_augment_section_or_its_augmentation():
+    params = {"augment": {"copies": 3, "size": 160, "augmentation": {"rotate": 180, "flip": False}}}
+    changes = bench_knobs.augment_changes(params, {"copies": 5, "rotate": 90})
+    assert changes == {"copies": 5, "augmentation": {"rotate": 90}}
+    assert bench_knobs.augment_changes(params, {"flip": True}) == {"augmentation": {"flip": True}}
+    assert bench_knobs.merged(params, {"augment": changes})["augment"] == {
+        "copies": 5, "size": 160, "augmentation": {"rotate": 90, "flip": False}
+    }  # fmt: skip
 
 
 def _fine_tuning(hits: dict[str, list[bool]]) -> dict:
