@@ -20,7 +20,11 @@ stages:
       - pipelines/download.py
       - pipelines/common.py
       - src/maskgd/data
+      - src/maskgd/grasp.py
       - src/maskgd/gripper.py  # the synthetic labeller's finger geometry
+      - src/maskgd/lineage.py
+      - src/maskgd/metrics.py  # the synthetic labeller's negatives, matched against its positives
+      - src/maskgd/parallel.py
       - data/real_frames  # object groupings a dataset entry may name (objects)
     params:
       - dataset
@@ -35,8 +39,13 @@ stages:
     cmd: python pipelines/mask_label.py
     deps:
       - pipelines/mask_label.py
+      - pipelines/common.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
       - src/maskgd/labeller.py
+      - src/maskgd/lineage.py
       - src/maskgd/masks.py  # GrabCut, which the labeller runs
+      - src/maskgd/parallel.py
       - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
       - data/raw/${dataset}
     params:
@@ -52,9 +61,14 @@ stages:
     cmd: python pipelines/split.py
     deps:
       - pipelines/split.py
-      - src/maskgd/splits.py
-      - src/maskgd/data/synthetic
+      - pipelines/common.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
       - src/maskgd/gripper.py
+      - src/maskgd/lineage.py
+      - src/maskgd/metrics.py
+      - src/maskgd/parallel.py
+      - src/maskgd/splits.py
       - data/raw/${dataset}
       - data/masks/${dataset}
     params:
@@ -66,8 +80,13 @@ stages:
     cmd: python pipelines/augment.py
     deps:
       - pipelines/augment.py
+      - pipelines/common.py
       - src/maskgd/augment.py
-      - src/maskgd/data/prepared.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
+      - src/maskgd/lineage.py
+      - src/maskgd/parallel.py
+      - src/maskgd/splits.py
       - data/raw/${dataset}
       - data/masks/${dataset}
       - data/splits/${dataset}
@@ -86,6 +105,7 @@ stages:
     always_changed: true
     deps:
       - pipelines/resolve_parents.py
+      - pipelines/common.py
       - src/maskgd/lineage.py
     params:
       - train_segmenter.init_from
@@ -102,13 +122,22 @@ stages:
     cmd: python pipelines/train_segmenter.py
     deps:
       - pipelines/train_segmenter.py
+      - pipelines/common.py
       - models/parents/segmenter.json
-      - src/maskgd/lineage.py
       - src/maskgd/augment.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
+      - src/maskgd/lineage.py
       - src/maskgd/masks.py
-      - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
-      - src/maskgd/segment.py
+      - src/maskgd/models/__init__.py
       - src/maskgd/models/segmenter.py
+      - src/maskgd/models/weights.py
+      - src/maskgd/overlays.py
+      - src/maskgd/parallel.py
+      - src/maskgd/prediction.py
+      - src/maskgd/segment.py
+      - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
+      - src/maskgd/tracking.py
       - src/maskgd/training
       - data/prepared/${dataset}
     params:
@@ -126,9 +155,21 @@ stages:
     cmd: python pipelines/segment.py
     deps:
       - pipelines/segment.py
-      - src/maskgd/segment.py
+      - pipelines/common.py
+      - src/maskgd/augment.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
+      - src/maskgd/lineage.py
       - src/maskgd/masks.py
+      - src/maskgd/models/__init__.py
+      - src/maskgd/models/segmenter.py
+      - src/maskgd/models/weights.py
+      - src/maskgd/overlays.py
+      - src/maskgd/parallel.py
+      - src/maskgd/prediction.py
+      - src/maskgd/segment.py
       - src/maskgd/table.py  # the table surface the labeller and the height channel stand on
+      - src/maskgd/training
       - models/segmenter
       - data/prepared/${dataset}
     params:
@@ -144,10 +185,21 @@ stages:
     cmd: python pipelines/train_grasp.py maskgd
     deps:
       - pipelines/train_grasp.py
+      - pipelines/common.py
       - models/parents/grasp.json
+      - src/maskgd/augment.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
       - src/maskgd/lineage.py
+      - src/maskgd/masks.py
+      - src/maskgd/metrics.py
+      - src/maskgd/models/__init__.py
       - src/maskgd/models/detector.py
+      - src/maskgd/models/weights.py
+      - src/maskgd/overlays.py
+      - src/maskgd/parallel.py
       - src/maskgd/prediction.py  # the detector's ScoredGrasp
+      - src/maskgd/tracking.py
       - src/maskgd/training
       - data/prepared/${dataset}
       - data/segmented/${dataset}
@@ -165,10 +217,21 @@ stages:
     cmd: python pipelines/train_grasp.py whole_image
     deps:
       - pipelines/train_grasp.py
+      - pipelines/common.py
       - models/parents/grasp_whole_image.json
+      - src/maskgd/augment.py
+      - src/maskgd/data
+      - src/maskgd/grasp.py
       - src/maskgd/lineage.py
+      - src/maskgd/masks.py
+      - src/maskgd/metrics.py
+      - src/maskgd/models/__init__.py
       - src/maskgd/models/detector.py
+      - src/maskgd/models/weights.py
+      - src/maskgd/overlays.py
+      - src/maskgd/parallel.py
       - src/maskgd/prediction.py  # the detector's ScoredGrasp
+      - src/maskgd/tracking.py
       - src/maskgd/training
       - data/prepared/${dataset}
     params:
@@ -185,22 +248,28 @@ stages:
     cmd: python pipelines/evaluate.py
     deps:
       - pipelines/evaluate.py
+      - pipelines/common.py
       - src/maskgd/augment.py
+      - src/maskgd/baselines.py
       - src/maskgd/data
       - src/maskgd/evaluation
-      - src/maskgd/baselines.py
-      - src/maskgd/metrics.py
+      - src/maskgd/grasp.py
       - src/maskgd/gripper.py
-      - src/maskgd/models/opening.py
-      - src/maskgd/models/turns.py
-      - src/maskgd/registry.py
+      - src/maskgd/lineage.py
+      - src/maskgd/masks.py
+      - src/maskgd/metrics.py
+      - src/maskgd/models
+      - src/maskgd/overlays.py
+      - src/maskgd/parallel.py
       - src/maskgd/pipeline.py
       - src/maskgd/prediction.py
-      - src/maskgd/overlays.py
-      - src/maskgd/serving.py
-      - src/maskgd/served_model.py
+      - src/maskgd/registry.py
       - src/maskgd/segment.py  # real frames: the segmenter's input and its height channel
+      - src/maskgd/served_model.py
+      - src/maskgd/serving.py
       - src/maskgd/table.py
+      - src/maskgd/tracking.py
+      - src/maskgd/training
       - models/segmenter
       - models/grasp
       - models/grasp_whole_image

@@ -18,8 +18,9 @@ import time
 
 import numpy as np
 
-from maskgd.evaluation import MemoisedDetector, top1_predictions
+from maskgd.evaluation import MemoisedDetector
 from maskgd.metrics import image_successes
+from maskgd.models.detector import top1_predictions
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained

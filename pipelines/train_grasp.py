@@ -21,8 +21,8 @@ import lightning as L
 
 from maskgd.augment import AppearanceConfig
 from maskgd.data.prepared import read_view_config
-from maskgd.evaluation import top1_predictions
 from maskgd.metrics import top1_accuracy
+from maskgd.models.detector import top1_predictions
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, provenance_tags, register_pytorch_model
 from maskgd.training.grasping import MONITOR, GraspDataModule, GraspLitModule, variant_whitening
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger

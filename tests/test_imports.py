@@ -1,6 +1,7 @@
 """The library's imports flow one way: no module of ``src/maskgd`` imports, however indirectly, one
 that imports it, and none hides such a circle under ``TYPE_CHECKING`` or inside a function (every
-import counts, wherever it sits)."""
+import counts, wherever it sits). And every DVC stage depends on the library code it runs, so that a
+change to it runs the stage again."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
 PACKAGE = "maskgd"
 
 
@@ -18,11 +22,14 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def imported_modules(tree: ast.Module, name: str, is_package: bool, modules: set[str]) -> set[str]:
-    """The project's modules that ``tree`` (the module ``name``) imports, anywhere in it: ``from A
-    import B`` names the module ``A.B`` where there is one, else ``A``."""
+def imported_modules(
+    tree: ast.Module, name: str, is_package: bool, modules: set[str], anywhere: bool = True
+) -> set[str]:
+    """The project's modules that ``tree`` (the module ``name``) imports, anywhere in it or, with
+    ``anywhere=False``, at its top level (what importing it runs): ``from A import B`` names the module
+    ``A.B`` where there is one, else ``A``."""
     found = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(tree) if anywhere else tree.body:
         if isinstance(node, ast.Import):
             found |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -37,15 +44,46 @@ def imported_modules(tree: ast.Module, name: str, is_package: bool, modules: set
     return {module for module in found if module in modules and module != name}
 
 
-def import_graph() -> tuple[dict[str, set[str]], dict[str, ast.Module]]:
-    """Each module of the package -> the project's modules it imports, and each module's syntax tree."""
-    paths = {module_name(path): path for path in sorted((SRC / PACKAGE).rglob("*.py"))}
+def library_paths() -> dict[str, Path]:
+    return {module_name(path): path for path in sorted((SRC / PACKAGE).rglob("*.py"))}
+
+
+def import_graph(anywhere: bool = True) -> tuple[dict[str, set[str]], dict[str, ast.Module]]:
+    """Each module of the package -> the project's modules it imports (``anywhere``, or at its top
+    level), and each module's syntax tree."""
+    paths = library_paths()
     trees = {name: ast.parse(path.read_text(), str(path)) for name, path in paths.items()}
     modules = set(paths)
     graph = {
-        name: imported_modules(tree, name, paths[name].name == "__init__.py", modules) for name, tree in trees.items()
+        name: imported_modules(tree, name, paths[name].name == "__init__.py", modules, anywhere)
+        for name, tree in trees.items()
     }
     return graph, trees
+
+
+def files_a_script_runs(script: Path) -> set[str]:
+    """The project's files, relative to the repository, that running ``script`` (a stage's) imports: its
+    top-level imports and theirs, the packages they sit in, and ``pipelines/common.py`` where it is
+    imported. Imports inside a function run only where it is called (``pipelines/common.py``'s of a
+    training's parent, in the training stages alone), so they are not followed."""
+    graph, _ = import_graph(anywhere=False)
+    paths = library_paths()
+    sources = [script]
+    if "from common import" in script.read_text():
+        sources.append(ROOT / "pipelines" / "common.py")
+    todo = [
+        m
+        for source in sources
+        for m in imported_modules(ast.parse(source.read_text()), "__main__", False, set(graph), False)
+    ]
+    seen: set[str] = set()
+    while todo:
+        module = todo.pop()
+        if module not in seen:
+            seen.add(module)
+            parts = module.split(".")
+            todo += [*graph[module], *(".".join(parts[:i]) for i in range(1, len(parts)))]
+    return {str(path.relative_to(ROOT)) for path in sources} | {str(paths[m].relative_to(ROOT)) for m in seen}
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -122,3 +160,21 @@ def test_the_readers_and_the_labeller_import_no_torch():
     code = "import sys, maskgd.data, maskgd.labeller; print('torch' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False"
+
+
+# Files a stage imports that cannot change what it writes: the package's version and lazy attribute.
+NOT_A_STAGE_DEPENDENCY = {"src/maskgd/__init__.py"}
+
+
+def test_every_stage_depends_on_the_code_it_runs():
+    # A stage that imports a module its deps do not name is not run again when that module changes,
+    # and DVC keeps its stale outputs: the to_tensor move (6febdf7) would have left the segment stage's.
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    missing = {}
+    for name, stage in stages.items():
+        deps = [str(dep).rstrip("/") for dep in stage["deps"]]
+        runs = files_a_script_runs(ROOT / stage["cmd"].split()[1]) - NOT_A_STAGE_DEPENDENCY
+        uncovered = sorted(f for f in runs if not any(f == dep or f.startswith(dep + "/") for dep in deps))
+        if uncovered:
+            missing[name] = uncovered
+    assert missing == {}

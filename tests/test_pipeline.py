@@ -19,9 +19,10 @@ from maskgd.data import read_dataset
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import read_index
 from maskgd.data.synthetic import SyntheticConfig, generate, read_image_families
-from maskgd.evaluation import read_part, top1_predictions
+from maskgd.evaluation import read_part
 from maskgd.masks import mask_iou, whiten
 from maskgd.metrics import top1_accuracy
+from maskgd.models.detector import top1_predictions
 from maskgd.models.opening import OpeningCheckConfig
 from maskgd.pipeline import Pipeline
 from maskgd.registry import promote

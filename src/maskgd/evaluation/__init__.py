@@ -17,7 +17,6 @@ from maskgd.evaluation.methods import (
     measure_latency,
     target_pixel,
     target_successes,
-    top1_predictions,
 )
 from maskgd.evaluation.parts import (
     RealFrameSet,
@@ -95,7 +94,6 @@ __all__ = [
     "target_pixel",
     "target_successes",
     "threshold_sweeps",
-    "top1_predictions",
     "view_ious",
     "view_part",
     "write_overlays",

@@ -22,7 +22,7 @@ from maskgd.grasp import Grasp
 from maskgd.masks import whiten
 from maskgd.metrics import rectangle_match
 from maskgd.models import to_tensor
-from maskgd.models.detector import top1
+from maskgd.models.detector import top1_predictions
 from maskgd.models.segmenter import Segmenter
 from maskgd.pipeline import Pipeline
 from maskgd.segment import predict_masks
@@ -91,18 +91,6 @@ def _content_key(image: torch.Tensor) -> bytes:
     digest = hashlib.blake2b(image.contiguous().numpy().tobytes(), digest_size=16)
     digest.update(repr((tuple(image.shape), str(image.dtype))).encode())
     return digest.digest()
-
-
-@torch.no_grad()
-def top1_predictions(
-    detector: torch.nn.Module, images: Sequence[np.ndarray], bins: int, batch_size: int = 8
-) -> list[Grasp | None]:
-    """The highest-scoring credible grasp of each image, or None."""
-    detector.eval()
-    predictions: list[Grasp | None] = []
-    for start in range(0, len(images), batch_size):
-        predictions.extend(top1(detector([to_tensor(image) for image in images[start : start + batch_size]]), bins))
-    return predictions
 
 
 def target_pixel(mask: np.ndarray) -> tuple[float, float]:

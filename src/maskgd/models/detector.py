@@ -20,6 +20,7 @@ reach past it.
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,7 @@ from torchvision.ops import MultiScaleRoIAlign, batched_nms, remove_small_boxes
 from torchvision.ops.misc import FrozenBatchNorm2d
 
 from maskgd.grasp import DEFAULT_ANGLE_BINS, Grasp, from_detections
+from maskgd.models import to_tensor
 from maskgd.models.weights import apply_weights, load_weights, names_weights
 from maskgd.prediction import ScoredGrasp
 
@@ -232,6 +234,18 @@ def build_detector(config: DetectorConfig, initial_weights: bool = True) -> Fast
 def top1(detections: list[dict[str, torch.Tensor]], bins: int = DEFAULT_ANGLE_BINS) -> list[Grasp | None]:
     """Each image's top-1 prediction: its best credible grasp, or None when it has none."""
     return [ranked[0].grasp if ranked else None for ranked in (decode_detections(d, bins) for d in detections)]
+
+
+@torch.no_grad()
+def top1_predictions(
+    detector: torch.nn.Module, images: Sequence[np.ndarray], bins: int, batch_size: int = 8
+) -> list[Grasp | None]:
+    """The highest-scoring credible grasp of each image, or None."""
+    detector.eval()
+    predictions: list[Grasp | None] = []
+    for start in range(0, len(images), batch_size):
+        predictions.extend(top1(detector([to_tensor(image) for image in images[start : start + batch_size]]), bins))
+    return predictions
 
 
 def decode_detections(detection: dict[str, torch.Tensor], bins: int = DEFAULT_ANGLE_BINS) -> list[ScoredGrasp]:
