@@ -26,6 +26,8 @@ from maskgd.data.synthetic import (
     work_area_box,
 )
 from maskgd.data.synthetic.camera import sense_depth
+from maskgd.data.synthetic.config import POSE_SCALE
+from maskgd.data.synthetic.objects import graspable, narrowest_width, rectangle
 from maskgd.masks import mask_iou
 from maskgd.metrics import image_successes, rectangle_match
 from maskgd.table import table_height
@@ -277,6 +279,21 @@ def test_a_rings_labels_go_all_round_its_rim():
         )
         gaps = np.diff(np.concatenate([around, around[:1] + 360]))
         assert gaps.max() < 45, f"image {scene.image_id}: no label over {gaps.max():.0f} degrees of the rim"
+
+
+def test_an_object_no_pose_could_grasp_is_made_graspable_and_the_others_are_left_as_they_are():
+    # Seed 3 drew a disc 110.6 px wide, more than the gripper opens in any pose: generating that world
+    # stopped at its scene 35 ("no pose of object 35 (disc) gave two grasps").
+    config = SyntheticConfig(seed=3)
+    room = config.max_opening - 2 * config.finger_margin
+    disc = make_object(config, 35)
+    assert disc.shape == "disc" and narrowest_width(disc.parts[0]) * POSE_SCALE[1] <= room + 1e-9
+    assert len(render_scene(config, 35, make_tables(config)).grasps) >= 2
+    assert narrowest_width(rectangle(120, 100)) == pytest.approx(100)
+    # Graspable in its smallest pose: unchanged, so that the worlds generated before keep their bytes.
+    fits = rectangle(150, room / POSE_SCALE[0] - 1)
+    assert np.array_equal(graspable(fits, config), fits)
+    assert narrowest_width(graspable(rectangle(150, 120), config)) == pytest.approx(room / POSE_SCALE[1])
 
 
 def test_multi_object_scenes_keep_objects_apart_and_grasps_clear_of_neighbours(tmp_path):

@@ -11,6 +11,9 @@ HEIGHT, WIDTH = 480, 640
 # scikit-image's wheel (``photo``: scenes and objects; ``stone``: brick, grass and gravel).
 BACKGROUND_FAMILIES = ("plain", "wood", "fabric", "tiles", "clutter", "photo", "stone")
 
+# An object's size in a scene against its own, either way (a camera a little nearer or farther).
+POSE_SCALE = (0.9, 1.1)
+
 # Random streams: one per purpose, so that changing one never shifts another.
 OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT, TABLE_CHOICE, CAMERA = 0, 1, 2, 3, 4, 5, 6
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maskgd.data.synthetic.config import OBJECT, SyntheticConfig, stream
+from maskgd.data.synthetic.config import OBJECT, POSE_SCALE, SyntheticConfig, stream
 from maskgd.data.synthetic.drawing import COLS, ROWS, hsv_colour
 
 SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen")
@@ -134,6 +134,8 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
     if shape in ("mug", "ring"):  # smaller, a mug's body fits the gripper and a ring's hole closes up
         size = np.clip(size, 1.0, 1.15)
     parts = [part * size for part in parts]
+    if len(parts) == 1:
+        parts = [graspable(parts[0], config)]
     centroid = np.concatenate(parts).mean(axis=0)
     # Some are black, grey or pale (real objects often are: a phone, a white rack), the rest
     # coloured; all kept away from pure white, which is what the segmenter paints the background.
@@ -148,6 +150,27 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
         texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
         height_m=float(rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)),  # a phone to a mug
     )
+
+
+def narrowest_width(points: np.ndarray) -> float:
+    """The least distance between two parallel lines that enclose ``points`` (to within a degree of
+    their direction): how far a gripper must open to close across them at their narrowest."""
+    angles = np.deg2rad(np.arange(180.0))
+    # Element by element, not a matrix product, so that no CPU's fused multiply-add moves the figure.
+    extents = points[:, :1] * np.cos(angles) + points[:, 1:] * np.sin(angles)
+    return float(np.ptp(extents, axis=0).min())
+
+
+def graspable(part: np.ndarray, config: SyntheticConfig) -> np.ndarray:
+    """A one-part object (a box, disc, bar or polygon), which the gripper holds only across its
+    narrowest width: one too wide for that in every pose (a disc of seed 3 was 110.6 px, so no scene
+    of it had a grasp and the world was not generated) is made small enough for every pose. An object
+    some pose can grasp is left as it is, so that every world generated before keeps its bytes."""
+    room = config.max_opening - 2 * config.finger_margin
+    width = narrowest_width(part)
+    if width * POSE_SCALE[0] <= room:
+        return part
+    return part * (room / POSE_SCALE[1] / width)
 
 
 def texture(kind: str, colour, second, rng: np.random.Generator, window: tuple[slice, slice]) -> np.ndarray:

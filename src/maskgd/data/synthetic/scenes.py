@@ -32,6 +32,7 @@ from maskgd.data.synthetic.config import (
     CAMERA,
     HEIGHT,
     MULTI_OBJECT,
+    POSE_SCALE,
     SCENE,
     TABLE_CHOICE,
     WIDTH,
@@ -71,7 +72,8 @@ def work_area_box(config: SyntheticConfig) -> tuple[float, float, float, float]:
 def _pose(obj: ObjectSpec, config: SyntheticConfig, rng: np.random.Generator) -> list[np.ndarray] | None:
     """The object turned, a little foreshortened, and moved anywhere its grasps stay in the work area
     (None when this turn does not fit)."""
-    parts = place(obj.parts, rng.uniform(0, 360), np.zeros(2), rng.uniform(0.9, 1.1), rng.uniform(-0.0012, 0.0012, 2))
+    turn, scale, tilt = rng.uniform(0, 360), rng.uniform(*POSE_SCALE), rng.uniform(-0.0012, 0.0012, 2)
+    parts = place(obj.parts, turn, np.zeros(2), scale, tilt)
     points = np.concatenate(parts)
     x0, y0, x1, y1 = work_area_box(config)
     low = np.array([x0, y0]) + config.grasp_reach - points.min(axis=0)
@@ -223,7 +225,7 @@ def render_multi_object_scene(
     for object_id in object_ids:
         obj = make_object(config, object_id)
         for _attempt in range(40):
-            parts = place(obj.parts, rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(0.9, 1.1))
+            parts = place(obj.parts, rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(*POSE_SCALE))
             mask = fill(parts)
             if not (mask & ~region).any() and not (mask & occupied).any():
                 occupied |= mask
