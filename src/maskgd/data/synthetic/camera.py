@@ -57,11 +57,6 @@ def sense_depth(heights: np.ndarray, rng: np.random.Generator, dark: np.ndarray 
     and those holes are inpainted as the converter inpaints them: a black object in Cornell's depth
     is often the table.
     """
-    # A structured-light sensor matches its pattern over a window: a part narrower than it (a pen, a
-    # spectacles' rim, a marker on Cornell's board) keeps little of its height, so the segmenter must
-    # find such objects by their colours.
-    window = 2 * int(rng.integers(2, 8)) + 1
-    heights = cv2.morphologyEx(heights, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (window, window)))
     tilt, azimuth = np.radians(rng.uniform(0, 35)), rng.uniform(0, 2 * np.pi)
     normal = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)], np.float32)
     distance_m = rng.uniform(0.6, 0.9)
