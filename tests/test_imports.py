@@ -45,6 +45,7 @@ def imported_modules(
 
 
 def library_paths() -> dict[str, Path]:
+    """Each module of the package -> its file."""
     return {module_name(path): path for path in sorted((SRC / PACKAGE).rglob("*.py"))}
 
 
@@ -61,21 +62,17 @@ def import_graph(anywhere: bool = True) -> tuple[dict[str, set[str]], dict[str, 
     return graph, trees
 
 
-def files_a_script_runs(script: Path) -> set[str]:
+def files_a_script_runs(script: Path, graph: dict[str, set[str]], paths: dict[str, Path]) -> set[str]:
     """The project's files, relative to the repository, that running ``script`` (a stage's) imports: its
-    top-level imports and theirs, the packages they sit in, and ``pipelines/common.py`` where it is
-    imported. Imports inside a function run only where it is called (``pipelines/common.py``'s of a
-    training's parent, in the training stages alone), so they are not followed."""
-    graph, _ = import_graph(anywhere=False)
-    paths = library_paths()
-    sources = [script]
-    if "from common import" in script.read_text():
-        sources.append(ROOT / "pipelines" / "common.py")
-    todo = [
-        m
-        for source in sources
-        for m in imported_modules(ast.parse(source.read_text()), "__main__", False, set(graph), False)
-    ]
+    top-level imports and theirs in ``graph`` (:func:`import_graph` at the top level), the packages they
+    sit in, and ``pipelines/common.py`` where it is imported. Imports inside a function run only where it
+    is called (``pipelines/common.py``'s of a training's parent, in the training stages alone), so they
+    are not followed."""
+    sources = {script: ast.parse(script.read_text(), str(script))}
+    if any(isinstance(node, ast.ImportFrom) and node.module == "common" for node in sources[script].body):
+        common = ROOT / "pipelines" / "common.py"
+        sources[common] = ast.parse(common.read_text(), str(common))
+    todo = [m for tree in sources.values() for m in imported_modules(tree, "__main__", False, set(graph), False)]
     seen: set[str] = set()
     while todo:
         module = todo.pop()
@@ -170,10 +167,12 @@ def test_every_stage_depends_on_the_code_it_runs():
     # A stage that imports a module its deps do not name is not run again when that module changes,
     # and DVC keeps its stale outputs: the to_tensor move (6febdf7) would have left the segment stage's.
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    graph, _ = import_graph(anywhere=False)
+    paths = library_paths()
     missing = {}
     for name, stage in stages.items():
         deps = [str(dep).rstrip("/") for dep in stage["deps"]]
-        runs = files_a_script_runs(ROOT / stage["cmd"].split()[1]) - NOT_A_STAGE_DEPENDENCY
+        runs = files_a_script_runs(ROOT / stage["cmd"].split()[1], graph, paths) - NOT_A_STAGE_DEPENDENCY
         uncovered = sorted(f for f in runs if not any(f == dep or f.startswith(dep + "/") for dep in deps))
         if uncovered:
             missing[name] = uncovered
