@@ -211,9 +211,8 @@ def test_the_principal_axis_heuristic_cannot_solve_the_default_data(tmp_path):
 
 def test_scene_content_is_plausible(synthetic_root):
     sample = read_cornell(synthetic_root)[0]
-    object_depth = np.median(sample.depth[sample.mask])
-    table_depth = np.median(sample.depth[~sample.mask])
-    assert 0.01 <= table_depth - object_depth <= 0.08  # objects stand 1-8 cm above the table
+    # Objects stand 1-8 cm above the table; the table is tilted, so heights are read off its surface.
+    assert 0.01 <= np.median(table_height(sample.depth)[sample.mask]) <= 0.08
     assert sample.rgb[sample.mask].mean(axis=0).max() < 250  # never pure white: that means background
     # The empty-table image matches the scene away from the object, once its light is matched as a
     # real background shot at another moment would have to be (and most of it: a cable, a box or the
@@ -342,6 +341,20 @@ def test_the_depth_is_a_tilted_sensors_and_the_table_model_recovers_the_heights(
         assert np.mean(np.abs(raised[table]) < 0.005) > 0.8, f"scene {index}: the table is not flat"
         ratio = np.median(raised[scene.mask]) / np.median(scene.heights[scene.mask])
         assert 0.9 < ratio < 1.5, f"scene {index}: the object raised {ratio:.2f} times its height"
+
+
+def test_the_sensor_loses_the_height_of_parts_narrower_than_its_window():
+    """A structured-light sensor matches its pattern over a window of 5-15 px: a bar 3 px wide (a pen,
+    a spectacles' rim) reads as the table, as Cornell's glasses do, while a box keeps its height."""
+    heights = np.zeros((480, 640), dtype=np.float32)
+    box, bar = np.zeros(heights.shape, dtype=bool), np.zeros(heights.shape, dtype=bool)
+    box[200:260, 120:200] = True
+    bar[150:350, 400:403] = True
+    heights[box | bar] = 0.02
+    for seed in range(6):
+        raised = table_height(sense_depth(heights, np.random.default_rng(seed)))
+        assert np.median(raised[box]) > 0.015
+        assert np.median(raised[bar]) < 0.005
 
 
 def test_the_sensor_often_misses_a_dark_object_and_never_a_bright_one():

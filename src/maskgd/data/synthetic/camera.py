@@ -50,13 +50,18 @@ def sense_depth(heights: np.ndarray, rng: np.random.Generator, dark: np.ndarray 
     any side (more, and the frame's far corner grazes the table: a surface no cubic follows), so the
     table is no plane in the image; the image holds each point's range (its distance
     from the camera, what GG-CNN's converter writes into Cornell's ``d.tiff``) or, half the time, its
-    depth along the optical axis. The sensor's noise and its steps grow with the square of the
-    distance, as a structured-light sensor's do, over a slow error of a few millimetres; where the
-    projector's light cannot reach (a band beside each raised edge), in a few dropouts and, half the
-    time, on ``dark`` surfaces (a black object returns too little of the pattern) it sees nothing,
-    and those holes are inpainted as the converter inpaints them: a black object in Cornell's depth
-    is often the table.
+    depth along the optical axis. The sensor matches its pattern over a window of 5-15 px, so a part
+    narrower than that (a pen, a spectacles' rim, a marker) keeps little of its height, as on Cornell's
+    frames: the segmenter must find such objects by their colours. The sensor's noise and its steps
+    grow with the square of the distance, as a structured-light sensor's do, over a slow error of a
+    few millimetres; where the projector's light cannot reach (a band beside each raised edge), in a
+    few dropouts and, half the time, on ``dark`` surfaces (a black object returns too little of the
+    pattern) it sees nothing, and those holes are inpainted as the converter inpaints them: a black
+    object in Cornell's depth is often the table.
     """
+    # The window's grey opening: a part narrower than it takes the height around it.
+    window = 2 * int(rng.integers(2, 8)) + 1
+    heights = cv2.morphologyEx(heights, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (window, window)))
     tilt, azimuth = np.radians(rng.uniform(0, 35)), rng.uniform(0, 2 * np.pi)
     normal = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)], np.float32)
     distance_m = rng.uniform(0.6, 0.9)
