@@ -17,7 +17,7 @@ from maskgd.masks import central_object_mask, mask_iou, target_mask
 def test_labeller_on_synthetic_scenes(synthetic_root):
     dataset = read_cornell(synthetic_root)
     for cues in ({"depth", "background"}, {"depth"}, {"background"}):
-        ious = []
+        ious, by_colour = [], 0
         for sample in dataset:
             label = label_mask(
                 sample.rgb,
@@ -25,8 +25,12 @@ def test_labeller_on_synthetic_scenes(synthetic_root):
                 depth=sample.depth if "depth" in cues else None,
                 background=sample.background if "background" in cues else None,
             )
-            assert set(label.cues) == cues | {"grasps"}
+            # Where the sensor lost most of the object's height (parts narrower than its window), the
+            # labeller labels by colour instead, and says so.
+            assert set(label.cues) in (cues | {"grasps"}, cues - {"depth"} | {"grasps"})
+            by_colour += "depth" in cues and "depth" not in label.cues
             ious.append(mask_iou(label.mask, sample.mask))
+        assert by_colour <= len(dataset) // 6, cues
         # The empty-table image lacks the scene's light, cable, box and floor: alone it is the weaker cue.
         assert np.mean(ious) >= (0.95 if "depth" in cues else 0.85), cues
 
