@@ -1,3 +1,4 @@
+import colorsys
 import hashlib
 from collections import Counter
 from dataclasses import replace
@@ -244,11 +245,30 @@ def test_cli_synthesize_and_inspect(tmp_path, capsys):
         {"first_image_id": 9999},
         {"max_grasps": 0},
         {"label_tries": 0},
+        {"neutral_share": 1.5},
     ],
 )
 def test_bad_configs_are_refused(bad):
     with pytest.raises(ValueError):
         SyntheticConfig(**bad)
+
+
+def test_the_neutral_share_recolours_objects_and_leaves_their_shapes_alone():
+    def objects(share):
+        return [make_object(SyntheticConfig(neutral_share=share), i) for i in range(400)]
+
+    def neutral(spec):  # neutral colours are drawn at saturation <= 0.12, the others at >= 0.35
+        return colorsys.rgb_to_hsv(*(c / 255 for c in spec.colour))[1] < 0.2
+
+    few, many = objects(0.15), objects(0.5)
+    assert all(
+        a.shape == b.shape and all(map(np.array_equal, a.parts, b.parts)) for a, b in zip(few, many, strict=True)
+    )
+    assert all(
+        a.colour == b.colour for a, b in zip(few, many, strict=True) if neutral(a)
+    )  # the same draws, more of them neutral
+    assert np.mean([neutral(o) for o in few]) == pytest.approx(0.15, abs=0.05)
+    assert np.mean([neutral(o) for o in many]) == pytest.approx(0.5, abs=0.06)
 
 
 def scenes_of(shape: str, images: int = 70) -> list:

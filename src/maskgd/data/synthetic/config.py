@@ -28,7 +28,8 @@ class SyntheticConfig:
     along a bar failing the metric; 40, not 20: a ring's rim holds more, and with 20 the labels missed
     rim grasps that the labeller's own rule accepts);
     ``work_area``: the side of the centred square that every object and its grasps stay inside
-    (where the camera's crop looks); ``object_scale``: the range of object sizes."""
+    (where the camera's crop looks); ``object_scale``: the range of object sizes; ``neutral_share``:
+    the chance (0-1) that an object is black, grey or pale rather than coloured."""
 
     images: int = 500
     seed: int = 0
@@ -43,6 +44,7 @@ class SyntheticConfig:
     max_negatives: int = 4
     work_area: int = 300
     object_scale: tuple[float, float] = (0.7, 1.35)
+    neutral_share: float = 0.15
     depth_format: str = "tiff"
     first_image_id: int = 100
     workers: int = 1
@@ -69,6 +71,8 @@ class SyntheticConfig:
             raise ValueError(f"work_area must lie in 1..{min(HEIGHT, WIDTH)}, got {self.work_area}")
         if not 0 < self.object_scale[0] <= self.object_scale[1]:
             raise ValueError(f"object_scale must be an increasing positive range, got {self.object_scale}")
+        if not 0 <= self.neutral_share <= 1:
+            raise ValueError(f"neutral_share must lie in 0..1, got {self.neutral_share}")
 
     @property
     def objects(self) -> int:

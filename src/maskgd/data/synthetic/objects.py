@@ -139,7 +139,7 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
     centroid = np.concatenate(parts).mean(axis=0)
     # Some are black, grey or pale (real objects often are: a phone, a white rack), the rest
     # coloured; all kept away from pure white, which is what the segmenter paints the background.
-    neutral = rng.random() < 0.15
+    neutral = rng.random() < config.neutral_share
     colour = hsv_colour(rng, (0.0, 0.12), (0.08, 0.85)) if neutral else hsv_colour(rng, (0.35, 1.0), (0.3, 0.85))
     return ObjectSpec(
         object_id=object_id,
