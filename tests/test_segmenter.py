@@ -1,4 +1,5 @@
 from dataclasses import replace
+from pathlib import Path
 
 import mlflow
 import numpy as np
@@ -12,7 +13,7 @@ from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.models.weights import WeightsError
 from maskgd.segment import height_channel, predict_masks, segmenter_input
 from maskgd.tracking import SEGMENTER, register_pytorch_model, use_store
-from maskgd.training.run import TrainerConfig, fit, make_logger
+from maskgd.training.run import START, TrainerConfig, fit, make_logger
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule
 
 TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16]}
@@ -191,6 +192,54 @@ def test_training_logs_resumes_and_registers(prepared_root, mlflow_root, tmp_pat
     images = [(val.images[i].permute(1, 2, 0).numpy()) for i in range(len(val))]
     for ours, theirs in zip(predict_masks(best, images), predict_masks(loaded, images), strict=True):
         np.testing.assert_array_equal(ours, theirs)
+
+
+def test_the_last_checkpoint_is_the_last_epoch_whichever_was_best(prepared_root, tmp_path):
+    torch.manual_seed(0)
+    result = fit(  # the lowest IoU is the best here: an early epoch, not the last
+        SegmenterLitModule(model=TINY, lr=3e-3),
+        SegmentationDataModule(prepared_root, batch_size=6),
+        tmp_path,
+        {},
+        TrainerConfig(),
+        max_epochs=3,
+        monitor="val/iou",
+        mode="min",
+    )
+    last = torch.load(tmp_path / "last.ckpt", map_location="cpu", weights_only=False)
+    best = torch.load(result.best_checkpoint, map_location="cpu", weights_only=False)
+    assert last["epoch"] == 2 and best["epoch"] < 2
+    assert last["global_step"] > best["global_step"]
+
+
+def test_a_training_that_keeps_its_last_epoch_leaves_it_as_best_unless_the_parent_stays(prepared_root, tmp_path):
+    def train(folder: str, start_competes: bool, mode: str = "max"):
+        torch.manual_seed(0)
+        return fit(
+            SegmenterLitModule(model=TINY, lr=3e-3),
+            SegmentationDataModule(prepared_root, batch_size=6),
+            tmp_path / folder,
+            {},
+            TrainerConfig(),
+            max_epochs=3,
+            monitor="val/iou",
+            mode=mode,
+            start_competes=start_competes,
+            keep="last",
+        )
+
+    def weights(path: Path) -> dict:
+        return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+
+    kept = train("scratch", start_competes=False, mode="min")  # the best by its monitor is an early epoch
+    assert torch.load(kept.best_checkpoint, weights_only=False)["epoch"] == 2 and not kept.kept_start
+    for name, tensor in weights(tmp_path / "scratch/last.ckpt").items():
+        torch.testing.assert_close(weights(kept.best_checkpoint)[name], tensor, rtol=0, atol=0)
+    # A fine-tuning whose last epoch does not beat where it started keeps the start, as with keep="best".
+    stays = train("parent", start_competes=True, mode="min")
+    assert stays.kept_start and not (tmp_path / "parent" / START).exists()
+    with pytest.raises(ValueError, match="keep"):
+        fit(None, None, tmp_path / "x", {}, TrainerConfig(), 1, "val/iou", keep="first")
 
 
 def test_half_written_checkpoint_is_set_aside(prepared_root, tmp_path):

@@ -1,7 +1,8 @@
 """Fitting a LightningModule the project's way: resumable checkpoints, Lightning's strategies, MLflow.
 
-Checkpoints go to a stage's checkpoint folder: ``best.ckpt`` (by the monitored validation metric)
-and ``last.ckpt``. A fine-tuning validates its parent first and ``best.ckpt`` holds the parent's
+Checkpoints go to a stage's checkpoint folder: ``best.ckpt``, the weights the training keeps (the
+epoch best by the monitored validation metric, or the last epoch) and ``last.ckpt`` (the end of the
+latest epoch). A fine-tuning validates its parent first and ``best.ckpt`` holds the parent's
 weights unless an epoch beats them. A run interrupted part-way resumes from ``last.ckpt`` when the folder's
 ``fingerprint.json`` says it was made with the same settings and data, continuing the same MLflow
 run; otherwise the folder is cleared and training starts afresh. A checkpoint that cannot be read
@@ -15,6 +16,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -273,6 +275,10 @@ def make_logger(
     )
 
 
+#: The weights a training keeps (:func:`fit`'s ``keep``).
+KEEP = ("best", "last")
+
+
 def fit(
     module: L.LightningModule,
     datamodule: L.LightningDataModule,
@@ -285,16 +291,21 @@ def fit(
     make_logger: Callable[[str | None], MLFlowLogger] | None = None,
     callbacks: tuple[Callback, ...] = (),
     start_competes: bool = False,
+    keep: str = "best",
     **trainer_kwargs,
 ) -> FitResult:
     """Fit ``module``, resuming where an interrupted identical run stopped.
 
+    ``keep``: which weights ``best.ckpt`` holds at the end, the epoch with the best ``monitor``
+    (``best``) or the last epoch (``last``).
     ``make_logger(run_id)`` builds the MLflow logger, continuing ``run_id`` when resuming (None: a
     new run); without it nothing is logged. ``callbacks`` join the checkpointing ones. With
     ``start_competes`` (a fine-tuning: ``module`` holds its parent's weights) the starting weights are
     validated first and are the result unless an epoch's validation beats them, so that a fine-tuning
     on a few frames cannot hand back a model worse on its own validation frames than where it began.
     """
+    if keep not in KEEP:
+        raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
     trainer_config = trainer_config.on_this_machine()
     # A run resumes only in the precision it began in: ``auto`` may resolve otherwise on another machine.
@@ -312,11 +323,15 @@ def fit(
         (checkpoint_dir / FINGERPRINT).write_text(
             json.dumps({"fingerprint": print_, "run_id": run_id, "settings": settings}, indent=2, default=str) + "\n"
         )
-    checkpoint = ModelCheckpoint(dirpath=checkpoint_dir, filename="best", monitor=monitor, mode=mode, save_last=True)
+    checkpoint = ModelCheckpoint(dirpath=checkpoint_dir, filename="best", monitor=monitor, mode=mode)
+    # The end of every epoch, what a killed run resumes from: Lightning's own ``save_last`` copies only
+    # the checkpoints its monitor keeps, so it would hold the best epoch, not the last.
+    latest = ModelCheckpoint(dirpath=checkpoint_dir, filename="last", save_on_train_epoch_end=True)
+    saving = [checkpoint, latest] if interactive() else [checkpoint, latest, ValidationSummary()]
     trainer = L.Trainer(
         max_epochs=max_epochs,
         logger=logger if logger is not None else False,
-        callbacks=[checkpoint, *callbacks] if interactive() else [checkpoint, ValidationSummary(), *callbacks],
+        callbacks=[*saving, *callbacks],
         enable_progress_bar=interactive(),
         enable_model_summary=interactive(),
         log_every_n_steps=10,
@@ -332,8 +347,15 @@ def fit(
             start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0][monitor])
         trainer.save_checkpoint(checkpoint_dir / START)
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
-    best_checkpoint = Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt")
-    kept_start = start_score is not None and not _beats(checkpoint.best_model_score, start_score, mode)
+    if keep == "last":
+        score = trainer.callback_metrics.get(monitor)
+        best_checkpoint = checkpoint_dir / "best.ckpt"
+        if rank_zero:
+            shutil.copyfile(checkpoint_dir / "last.ckpt", best_checkpoint)
+    else:
+        score = checkpoint.best_model_score
+        best_checkpoint = Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt")
+    kept_start = start_score is not None and not _beats(score, start_score, mode)
     if start_competes and rank_zero:
         # The chosen weights are best.ckpt, the file every later stage reads.
         if kept_start:
