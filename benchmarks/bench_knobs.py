@@ -23,9 +23,10 @@ detector on the views whitened by its masks), view by view for ``compare_knobs.p
 ``evaluate.real_frames`` with a grouping file (the frames kept apart from the reported ones), whitened
 by the project's segmenter, each frame's hit listed so that two runs can be paired, the heuristic on
 the same masks beside it; for ``segmenter``, Mask-GD there with the project's detector on the new
-segmenter's masks (and without depth, where it reads views without depth). Both score the weights of
-the last epoch (the stages keep the best validation epoch: the same one when validation rises to the
-end) in float32, and log nothing to MLflow.
+segmenter's masks (and without depth, where it reads views without depth). Both fit as the stage fits
+(the same Trainer, checkpoints and float32 validation; a default run's model again, to the bit), log
+nothing to MLflow and score the weights the stage keeps (``train_grasp.keep``; the segmenter's best
+validation epoch) in float32; ``--checkpoint best`` or ``last`` scores the other.
 
     python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1 --world /tmp/world1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
@@ -36,16 +37,17 @@ end) in float32, and log nothing to MLflow.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
 import numpy as np
+import torch
 import yaml
 
 from maskgd.augment import AppearanceConfig
@@ -66,8 +68,10 @@ from maskgd.evaluation import (
 from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
 from maskgd.segment import reads_height, reads_without_depth
+from maskgd.training.grasping import MONITOR as GRASP_MONITOR
 from maskgd.training.grasping import GraspDataModule, GraspLitModule, variant_whitening
-from maskgd.training.run import TrainerConfig, load_trained
+from maskgd.training.run import KEEP, FreezeFirstEpochs, TrainerConfig, fit, load_trained
+from maskgd.training.segmentation import MONITOR as SEGMENTER_MONITOR
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
 
 from common import REPO, clone_env, context, right_by_shape
@@ -124,13 +128,28 @@ def remade_views(project: Path, params: dict, augmentation: dict, scratch: Path)
     return scratch
 
 
-def trainer(max_epochs: int, settings: dict) -> L.Trainer:
-    """Lightning's Trainer on one CPU, in the precision the stages' ``trainer`` settings give here."""
-    precision = TrainerConfig(**settings).on_this_machine().precision
-    return L.Trainer(
-        accelerator="cpu", devices=1, precision=precision, max_epochs=max_epochs, logger=False,
-        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
-    )  # fmt: skip
+def trained(
+    module: L.LightningModule,
+    data: L.LightningDataModule,
+    params: dict,
+    stage: dict,
+    keep: str,
+    scratch: Path,
+    **fit_arguments,
+) -> tuple[L.LightningModule, dict]:
+    """``module`` fitted as its stage fits it (:func:`maskgd.training.run.fit`: the same Lightning
+    Trainer, checkpointing and float32 validation), on one CPU in the precision the stages' ``trainer``
+    settings give here and logging nothing; returned with the weights ``keep`` chooses (the ``best``
+    epoch on validation or the ``last``), in float32 and eval mode, and the fit's figures (its seconds
+    and the epoch kept, counted from 1)."""
+    one_cpu = replace(TrainerConfig(**params["trainer"]), accelerator="cpu", devices=1, strategy="auto", num_nodes=1)
+    with contextlib.redirect_stdout(sys.stderr):  # the validation lines; stdout is the JSON
+        result = fit(
+            module, data, scratch / "checkpoints", {}, one_cpu, stage["max_epochs"], keep=keep, **fit_arguments
+        )
+    kept = load_trained(type(module), result.best_checkpoint)
+    epoch = torch.load(result.best_checkpoint, map_location="cpu", weights_only=False)["epoch"]
+    return kept.float().eval(), {"fit_seconds": round(result.seconds, 1), "kept": keep, "epoch_kept": epoch + 1}
 
 
 def segmenter_figures(
@@ -141,6 +160,8 @@ def segmenter_figures(
     world: Path | None,
     with_test: bool,
     real_validation: bool,
+    checkpoint: str,
+    scratch: Path,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     inputs = stage["model"].get("inputs", "rgb")
@@ -149,12 +170,13 @@ def segmenter_figures(
         prepared, stage["batch_size"], 0, AppearanceConfig(**stage["appearance"]), stage["seed"], inputs,
         stage["model"].get("height_dropout", 0.0),
     )  # fmt: skip
-    began = time.perf_counter()
-    trainer(stage["max_epochs"], params["trainer"]).fit(module, data)
-    seconds = time.perf_counter() - began
-    network = module.model.float().eval()
+    freeze = FreezeFirstEpochs("model.encoder", stage["freeze_epochs"])
+    keep = checkpoint or stage.get("keep", "best")
+    module, figures = trained(
+        module, data, params, stage, keep, scratch, monitor=SEGMENTER_MONITOR, callbacks=(freeze,)
+    )
+    network = module.model
     families = read_image_families(project / "data/raw" / params["dataset"])
-    figures: dict = {"fit_seconds": round(seconds, 1)}
     by_family: dict[str, list[float]] = {}
     for part in ("val", *TEST_PARTS, "background_shift") if with_test else ("val",):
         records, views = read_part(prepared / part)
@@ -239,6 +261,8 @@ def grasp_figures(
     world: Path | None,
     with_test: bool,
     real_validation: bool,
+    checkpoint: str,
+    scratch: Path,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
@@ -250,11 +274,12 @@ def grasp_figures(
         appearance=appearance, seed=stage["seed"],
     )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
-    began = time.perf_counter()
-    trainer(stage["max_epochs"], params["trainer"]).fit(module, data)
-    seconds = time.perf_counter() - began
-    detector = module.model.float().eval()
-    figures: dict = {"fit_seconds": round(seconds, 1)}
+    freeze = FreezeFirstEpochs("model.backbone", stage["freeze_epochs"])
+    module, figures = trained(
+        module, data, params, stage, checkpoint or stage.get("keep", "best"), scratch, monitor=GRASP_MONITOR,
+        callbacks=(freeze,), val_check_interval=stage["val_check_interval"],
+    )  # fmt: skip
+    detector = module.model
     methods = Methods(bins, **{ROWS[views_row][0]: detector})
     parts = ("val", *TEST_PARTS) if with_test else ("val",)
     figures |= views_accuracy(methods, views_row, params, read_parts(prepared, parts))
@@ -349,6 +374,10 @@ def main() -> None:
         "--real-validation", action="store_true", help="also score the real sets' validation objects' frames"
     )
     parser.add_argument(
+        "--checkpoint", choices=KEEP,
+        help="score the best validation epoch's weights or the last epoch's (default: what the stage keeps)",
+    )  # fmt: skip
+    parser.add_argument(
         "--with-test", action="store_true", help="also score the test views and the real frames (reported figures)"
     )
     args = parser.parse_args()
@@ -363,12 +392,13 @@ def main() -> None:
         prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
         if args.stage == "segmenter":
             figures = segmenter_figures(
-                project, params, stage, prepared, args.world, args.with_test, args.real_validation
-            )
+                project, params, stage, prepared, args.world, args.with_test, args.real_validation, args.checkpoint,
+                Path(scratch),
+            )  # fmt: skip
         else:
             figures = grasp_figures(
                 project, params, stage, args.variant, prepared, segmented, args.world, args.with_test,
-                args.real_validation,
+                args.real_validation, args.checkpoint, Path(scratch),
             )  # fmt: skip
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
     if args.stage == "grasp":

@@ -16,7 +16,13 @@ import torch
 from maskgd.augment import AppearanceConfig
 from maskgd.tracking import SEGMENTER, provenance_tags, register_pytorch_model
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
-from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule, iou_and_dice
+from maskgd.training.segmentation import (
+    MONITOR,
+    MaskDataset,
+    SegmentationDataModule,
+    SegmenterLitModule,
+    iou_and_dice,
+)
 
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json
 
@@ -49,7 +55,7 @@ def main() -> None:
         settings={"stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},
         trainer_config=TrainerConfig(**params["trainer"]),
         max_epochs=stage["max_epochs"],
-        monitor="val/iou",
+        monitor=MONITOR,
         make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
         callbacks=(FreezeFirstEpochs("model.encoder", stage["freeze_epochs"]),),
         start_competes=parent is not None,

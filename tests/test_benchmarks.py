@@ -7,11 +7,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import lightning as L
 import numpy as np
 import pytest
+import torch
 
 from maskgd.baselines import principal_axis_grasp
 from maskgd.tracking import use_store
+from maskgd.training.run import TrainerConfig, fit, load_trained
+from maskgd.training.segmentation import MONITOR, SegmentationDataModule, SegmenterLitModule
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
@@ -141,6 +145,35 @@ def test_a_knobs_augment_setting_changes_the_augment_section_or_its_augmentation
     assert bench_knobs.merged(params, {"augment": changes})["augment"] == {
         "copies": 5, "size": 160, "augmentation": {"rotate": 90, "flip": False}
     }  # fmt: skip
+
+
+def test_a_knob_is_fitted_and_kept_as_its_stage_fits_and_keeps_it(prepared_root, tmp_path):
+    tiny = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16]}
+    params = {"trainer": {"accelerator": "cpu", "devices": 1, "precision": "32-true"}}
+
+    def fitted(checkpoint: str):
+        L.seed_everything(0)
+        module, data = SegmenterLitModule(model=tiny, lr=3e-3), SegmentationDataModule(prepared_root, batch_size=6)
+        return bench_knobs.trained(
+            module, data, params, {"max_epochs": 3}, checkpoint, tmp_path / checkpoint, monitor=MONITOR
+        )
+
+    L.seed_everything(0)
+    module, data = SegmenterLitModule(model=tiny, lr=3e-3), SegmentationDataModule(prepared_root, batch_size=6)
+    stage = fit(module, data, tmp_path / "stage", {"as": "the stage"}, TrainerConfig(), max_epochs=3, monitor=MONITOR)
+    kept = load_trained(SegmenterLitModule, stage.best_checkpoint)
+    for checkpoint, expected in (
+        ("best", kept),
+        ("last", load_trained(SegmenterLitModule, tmp_path / "stage/last.ckpt")),
+    ):
+        module, figures = fitted(checkpoint)
+        for ours, theirs in zip(module.state_dict().values(), expected.state_dict().values(), strict=True):
+            torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
+        saved = torch.load(
+            stage.best_checkpoint if checkpoint == "best" else tmp_path / "stage/last.ckpt", weights_only=False
+        )
+        assert figures["epoch_kept"] == saved["epoch"] + 1 and figures["kept"] == checkpoint
+    assert figures["epoch_kept"] == 3
 
 
 def _fine_tuning(hits: dict[str, list[bool]]) -> dict:

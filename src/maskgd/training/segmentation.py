@@ -127,6 +127,10 @@ def iou_and_dice(predicted: torch.Tensor, targets: torch.Tensor) -> tuple[torch.
     )
 
 
+#: The validation figure that chooses the epoch a training keeps: the mean mask IoU.
+MONITOR = "val/iou"
+
+
 class SegmenterLitModule(L.LightningModule):
     """BCE + Dice on every head; IoU and Dice of the thresholded mask on validation.
     ``initial_weights=False`` skips the pretrained weights (``load_from_checkpoint(...,
@@ -181,7 +185,7 @@ class SegmenterLitModule(L.LightningModule):
         iou = torch.cat([s[0] for s in self._val_scores]).mean()
         dice = torch.cat([s[1] for s in self._val_scores]).mean()
         self._val_scores.clear()
-        self.log_dict({"val/iou": iou, "val/dice": dice}, prog_bar=True, sync_dist=True)
+        self.log_dict({MONITOR: iou, "val/dice": dice}, prog_bar=True, sync_dist=True)
         images, masks, predicted = self._overlay_batch
         log_epoch_overlay(
             self,
