@@ -196,6 +196,9 @@ train_grasp:
   weight_decay: 0.0001
   max_epochs: 3
   val_check_interval: 1.0         # validations (and checkpoints) an epoch: 0.5 for two
+  # The weights kept: the last epoch's (the learning rate has decayed to zero there), or the epoch
+  # best on the validation views (best). On the other world the last did better (docs/benchmarks.md).
+  keep: last
   batch_size: 4
   seed: 0
   num_workers: 0

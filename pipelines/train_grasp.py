@@ -70,6 +70,7 @@ def main() -> None:
         val_check_interval=stage["val_check_interval"],
         callbacks=(FreezeFirstEpochs("model.backbone", stage["freeze_epochs"]),),
         start_competes=parent is not None,
+        keep=stage["keep"],
     )
     if not result.is_global_zero:  # DDP: the other ranks only train
         return

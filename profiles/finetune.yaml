@@ -18,5 +18,6 @@ train_grasp.freeze_epochs: 1
 train_grasp.lr: 0.0003
 train_grasp.warmup_steps: 10
 train_grasp.max_epochs: 4
+train_grasp.keep: best                  # a few frames: the parent stays unless an epoch beats it on validation
 # The real frames are the training data here: no zero-shot check on frames that trained.
 evaluate.real_frames: []
