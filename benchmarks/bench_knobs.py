@@ -160,7 +160,7 @@ def segmenter_figures(
     world: Path | None,
     with_test: bool,
     real_validation: bool,
-    checkpoint: str,
+    checkpoint: str | None,
     scratch: Path,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
@@ -261,7 +261,7 @@ def grasp_figures(
     world: Path | None,
     with_test: bool,
     real_validation: bool,
-    checkpoint: str,
+    checkpoint: str | None,
     scratch: Path,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
@@ -275,9 +275,10 @@ def grasp_figures(
     )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     freeze = FreezeFirstEpochs("model.backbone", stage["freeze_epochs"])
+    keep = checkpoint or stage.get("keep", "best")
     module, figures = trained(
-        module, data, params, stage, checkpoint or stage.get("keep", "best"), scratch, monitor=GRASP_MONITOR,
-        callbacks=(freeze,), val_check_interval=stage["val_check_interval"],
+        module, data, params, stage, keep, scratch, monitor=GRASP_MONITOR, callbacks=(freeze,),
+        val_check_interval=stage["val_check_interval"],
     )  # fmt: skip
     detector = module.model
     methods = Methods(bins, **{ROWS[views_row][0]: detector})
