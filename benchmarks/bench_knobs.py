@@ -160,7 +160,7 @@ def segmenter_figures(
     world: Path | None,
     with_test: bool,
     real_validation: bool,
-    checkpoint: str | None,
+    keep: str,
     scratch: Path,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
@@ -171,7 +171,6 @@ def segmenter_figures(
         stage["model"].get("height_dropout", 0.0),
     )  # fmt: skip
     freeze = FreezeFirstEpochs("model.encoder", stage["freeze_epochs"])
-    keep = checkpoint or stage.get("keep", "best")
     module, figures = trained(
         module, data, params, stage, keep, scratch, monitor=SEGMENTER_MONITOR, callbacks=(freeze,)
     )
@@ -261,7 +260,7 @@ def grasp_figures(
     world: Path | None,
     with_test: bool,
     real_validation: bool,
-    checkpoint: str | None,
+    keep: str,
     scratch: Path,
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
@@ -275,7 +274,6 @@ def grasp_figures(
     )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     freeze = FreezeFirstEpochs("model.backbone", stage["freeze_epochs"])
-    keep = checkpoint or stage.get("keep", "best")
     module, figures = trained(
         module, data, params, stage, keep, scratch, monitor=GRASP_MONITOR, callbacks=(freeze,),
         val_check_interval=stage["val_check_interval"],
@@ -388,18 +386,19 @@ def main() -> None:
     key = "train_segmenter" if args.stage == "segmenter" else "train_grasp"
     changes, augmentation = parse_settings(args.settings), parse_settings(args.augment)
     stage = merged(params[key], changes)
+    # The weights scored: those asked for, or those the stage keeps (the segmenter its best epoch).
+    keep = args.checkpoint or stage.get("keep", "best")
     with tempfile.TemporaryDirectory() as scratch:
         source = remade_views(project, params, augmentation, Path(scratch)) if augmentation else project
         prepared, segmented = source / "data/prepared" / name, project / "data/segmented" / name
         if args.stage == "segmenter":
             figures = segmenter_figures(
-                project, params, stage, prepared, args.world, args.with_test, args.real_validation, args.checkpoint,
-                Path(scratch),
+                project, params, stage, prepared, args.world, args.with_test, args.real_validation, keep, Path(scratch),
             )  # fmt: skip
         else:
             figures = grasp_figures(
                 project, params, stage, args.variant, prepared, segmented, args.world, args.with_test,
-                args.real_validation, args.checkpoint, Path(scratch),
+                args.real_validation, keep, Path(scratch),
             )  # fmt: skip
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
     if args.stage == "grasp":
