@@ -140,8 +140,11 @@ train_segmenter:
   # scratch. The resolve_parents stage fixes an alias to its version (profiles/finetune.yaml).
   init_from: none
   freeze_epochs: 0        # the encoder stays frozen for the first N epochs (fine-tuning)
-  # Passes over the training views; the checkpoint kept is the best on validation.
+  # Passes over the training views.
   max_epochs: 8
+  # The weights kept, as train_grasp.keep: the last epoch's, or the epoch best on the validation
+  # views' IoU (best). On the other world the last did better (docs/benchmarks.md).
+  keep: last
   batch_size: 8           # views per optimiser step
   lr: 0.003
   weight_decay: 0.0001

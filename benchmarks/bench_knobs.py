@@ -25,8 +25,8 @@ by the project's segmenter, each frame's hit listed so that two runs can be pair
 the same masks beside it; for ``segmenter``, Mask-GD there with the project's detector on the new
 segmenter's masks (and without depth, where it reads views without depth). Both fit as the stage fits
 (the same Trainer, checkpoints and float32 validation; a default run's model again, to the bit), log
-nothing to MLflow and score the weights the stage keeps (``train_grasp.keep``; the segmenter's best
-validation epoch) in float32; ``--checkpoint best`` or ``last`` scores the other.
+nothing to MLflow and score the weights the stage keeps (its ``keep``: the last epoch or the best on
+validation) in float32; ``--checkpoint best`` or ``last`` scores the other.
 
     python benchmarks/bench_knobs.py --project /tmp/run-a segmenter -S max_epochs=6 -S seed=1 --world /tmp/world1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
@@ -386,7 +386,8 @@ def main() -> None:
     key = "train_segmenter" if args.stage == "segmenter" else "train_grasp"
     changes, augmentation = parse_settings(args.settings), parse_settings(args.augment)
     stage = merged(params[key], changes)
-    # The weights scored: those asked for, or those the stage keeps (the segmenter its best epoch).
+    # The weights scored: those asked for, or those the stage keeps (the best in projects made before
+    # the stages had the setting).
     keep = args.checkpoint or stage.get("keep", "best")
     with tempfile.TemporaryDirectory() as scratch:
         source = remade_views(project, params, augmentation, Path(scratch)) if augmentation else project

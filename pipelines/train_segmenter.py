@@ -59,6 +59,7 @@ def main() -> None:
         make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
         callbacks=(FreezeFirstEpochs("model.encoder", stage["freeze_epochs"]),),
         start_competes=parent is not None,
+        keep=stage["keep"],
     )
     if not result.is_global_zero:  # DDP: the other ranks only train
         return

@@ -12,6 +12,7 @@ train_segmenter.model.input_size: null  # the whole 160 px view (why: docs/bench
 train_segmenter.freeze_epochs: 1        # the decoder adapts before the encoder moves
 train_segmenter.lr: 0.001
 train_segmenter.max_epochs: 3         # passes over the training views (why 3: docs/benchmarks.md)
+train_segmenter.keep: best              # a few frames: the parent stays unless an epoch beats it on validation
 train_grasp.init_from.maskgd: models:/maskgd-grasp@champion
 train_grasp.init_from.whole_image: models:/maskgd-grasp-whole-image@champion
 train_grasp.freeze_epochs: 1

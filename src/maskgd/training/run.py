@@ -323,11 +323,14 @@ def fit(
         (checkpoint_dir / FINGERPRINT).write_text(
             json.dumps({"fingerprint": print_, "run_id": run_id, "settings": settings}, indent=2, default=str) + "\n"
         )
-    checkpoint = ModelCheckpoint(dirpath=checkpoint_dir, filename="best", monitor=monitor, mode=mode)
     # The end of every epoch, what a killed run resumes from: Lightning's own ``save_last`` copies only
     # the checkpoints its monitor keeps, so it would hold the best epoch, not the last.
-    latest = ModelCheckpoint(dirpath=checkpoint_dir, filename="last", save_on_train_epoch_end=True)
-    saving = [checkpoint, latest] if interactive() else [checkpoint, latest, ValidationSummary()]
+    saving = [ModelCheckpoint(dirpath=checkpoint_dir, filename="last", save_on_train_epoch_end=True)]
+    if keep == "best":
+        best = ModelCheckpoint(dirpath=checkpoint_dir, filename="best", monitor=monitor, mode=mode)
+        saving.append(best)
+    if not interactive():
+        saving.append(ValidationSummary())
     trainer = L.Trainer(
         max_epochs=max_epochs,
         logger=logger if logger is not None else False,
@@ -353,8 +356,8 @@ def fit(
         if rank_zero:
             shutil.copyfile(checkpoint_dir / "last.ckpt", best_checkpoint)
     else:
-        score = checkpoint.best_model_score
-        best_checkpoint = Path(checkpoint.best_model_path or checkpoint_dir / "last.ckpt")
+        score = best.best_model_score
+        best_checkpoint = Path(best.best_model_path or checkpoint_dir / "last.ckpt")
     kept_start = start_score is not None and not _beats(score, start_score, mode)
     if start_competes and rank_zero:
         # The chosen weights are best.ckpt, the file every later stage reads.
