@@ -124,7 +124,8 @@ train_segmenter:
   # Changes of look (masks unchanged) on every training view, drawn anew each epoch: what a table
   # family, light or camera the segmenter never saw may do (maskgd.augment.AppearanceConfig). hue in
   # degrees; saturation, brightness and contrast fractions, gamma a fraction around 1, all either
-  # way; blur, noise, jpeg and grey the chances (0-1) of each. All 0: no change.
+  # way; blur, noise, jpeg and grey the chances (0-1) of each. All 0: no change (measured: worse
+  # masks of new objects, the Cornell validation frames alike; docs/benchmarks.md).
   appearance:
     hue: 40           # degrees, either way
     saturation: 0.3
