@@ -203,7 +203,7 @@ train_grasp:
   # The weights kept: the last epoch's (the learning rate has decayed to zero there), or the epoch
   # best on the validation views (best). On the other world the last did better (docs/benchmarks.md).
   keep: last
-  batch_size: 4
+  batch_size: 8                  # views per optimiser step; 8 against 4 chosen on fresh draws of the world (docs/benchmarks.md)
   seed: 0
   num_workers: 0
 

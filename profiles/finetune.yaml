@@ -19,6 +19,7 @@ train_grasp.freeze_epochs: 1
 train_grasp.lr: 0.0003
 train_grasp.warmup_steps: 10
 train_grasp.max_epochs: 4
+train_grasp.batch_size: 4               # the recipe as measured (docs/benchmarks.md): a few frames, twice the steps
 train_grasp.keep: best                  # a few frames: the parent stays unless an epoch beats it on validation
 # The real frames are the training data here: no zero-shot check on frames that trained.
 evaluate.real_frames: []
