@@ -203,7 +203,9 @@ train_grasp:
   # The weights kept: the last epoch's (the learning rate has decayed to zero there), or the epoch
   # best on the validation views (best). On the other world the last did better (docs/benchmarks.md).
   keep: last
-  batch_size: 8                  # views per optimiser step; 8 against 4 chosen on fresh draws of the world (docs/benchmarks.md)
+  # Views per optimiser step: 8 against 4 chosen on the Cornell validation frames and another world,
+  # over five draws of the world (docs/benchmarks.md).
+  batch_size: 8
   seed: 0
   num_workers: 0
 
