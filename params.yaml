@@ -193,6 +193,11 @@ train_grasp:
     maskgd: none
     whole_image: none
   freeze_epochs: 0
+  # What of each detector trains: all (the backbone after freeze_epochs), heads (the backbone frozen
+  # throughout) or none (no epoch: its init_from as it is; the fine-tuning profile's choice for Mask-GD).
+  trainable:
+    maskgd: all
+    whole_image: all
   loss_weights: {loss_objectness: 1.0, loss_rpn_box_reg: 1.0, loss_classifier: 1.0, loss_box_reg: 1.0}
   optimizer: adamw
   lr: 0.001

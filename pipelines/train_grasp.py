@@ -5,9 +5,10 @@ views whitened by the trained segmenter); `... whole_image` trains the same dete
 the original views: the "traditional" baseline of the paper's Table III.
 
 With ``init_from.<variant>`` (resolved by the resolve_parents stage) a detector starts from the
-parent's weights, the backbone frozen for the first ``freeze_epochs``, and the run and the
-registered version name the parent; the parent's own weights are kept unless an epoch beats them on
-validation (``kept_parent`` in the metrics).
+parent's weights, the backbone frozen for the first ``freeze_epochs`` (throughout where
+``trainable.<variant>`` is ``heads``; with ``none`` no epoch runs), and the run and the registered
+version name the parent; the parent's own weights are kept unless an epoch beats them on validation
+(``kept_parent`` in the metrics).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from maskgd.data.prepared import read_view_config
 from maskgd.metrics import top1_accuracy
 from maskgd.models.detector import top1_predictions
 from maskgd.tracking import GRASP, GRASP_WHOLE_IMAGE, provenance_tags, register_pytorch_model
-from maskgd.training.grasping import MONITOR, GraspDataModule, GraspLitModule, variant_whitening
+from maskgd.training.grasping import MONITOR, GraspDataModule, GraspLitModule, training_epochs, variant_whitening
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
 
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json
@@ -56,6 +57,9 @@ def main() -> None:
     )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
     parent = start_from_parent(checkpoints.name, module.model)
+    epochs, frozen_epochs = training_epochs(
+        stage["trainable"][variant], stage["max_epochs"], stage["freeze_epochs"], fine_tuning=parent is not None
+    )
     lineage = parent.tags() if parent else {}
     tags = provenance_tags(ROOT, data_paths) | {"dataset": name, "stage": f"train_grasp:{variant}"} | lineage
     result = fit(
@@ -64,11 +68,11 @@ def main() -> None:
         checkpoints,
         settings={"variant": variant, "stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},
         trainer_config=TrainerConfig(**params["trainer"]),
-        max_epochs=stage["max_epochs"],
+        max_epochs=epochs,
         monitor=MONITOR,
         make_logger=lambda run_id: make_logger(ROOT, registered, f"{name}-{variant}", tags, run_id),
         val_check_interval=stage["val_check_interval"],
-        callbacks=(FreezeFirstEpochs("model.backbone", stage["freeze_epochs"]),),
+        callbacks=(FreezeFirstEpochs("model.backbone", frozen_epochs),),
         start_competes=parent is not None,
         keep=stage["keep"],
     )

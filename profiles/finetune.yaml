@@ -15,7 +15,11 @@ train_segmenter.max_epochs: 3         # passes over the training views (why 3: d
 train_segmenter.keep: best              # a few frames: the parent stays unless an epoch beats it on validation
 train_grasp.init_from.maskgd: models:/maskgd-grasp@champion
 train_grasp.init_from.whole_image: models:/maskgd-grasp-whole-image@champion
-train_grasp.freeze_epochs: 1
+# Each detector's part that trains, as chosen on the Cornell validation folds (docs/benchmarks.md):
+# Mask-GD's detector stays its champion (the fine-tuned segmenter brings the frames' objects to it);
+# the whole-image detector trains its heads on the backbone it has.
+train_grasp.trainable.maskgd: none
+train_grasp.trainable.whole_image: heads
 train_grasp.lr: 0.0003
 train_grasp.warmup_steps: 10
 train_grasp.max_epochs: 4

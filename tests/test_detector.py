@@ -5,6 +5,7 @@ import mlflow
 import numpy as np
 import pytest
 import torch
+from torch import nn
 from torchvision.models import resnet
 
 from maskgd.augment import AppearanceConfig
@@ -14,8 +15,15 @@ from maskgd.models.detector import RESNETS, DetectorConfig, ScaledResNet, build_
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.segment import segment_part
 from maskgd.tracking import GRASP, register_pytorch_model, use_store
-from maskgd.training.grasping import MONITOR, GraspDataModule, GraspLitModule, GraspViews, validation_figures
-from maskgd.training.run import TrainerConfig, fit, make_logger
+from maskgd.training.grasping import (
+    MONITOR,
+    GraspDataModule,
+    GraspLitModule,
+    GraspViews,
+    training_epochs,
+    validation_figures,
+)
+from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, make_logger
 
 TINY = {
     "depth": 18,
@@ -210,6 +218,28 @@ def test_non_finite_loss_stops_training(prepared_root):
 def test_targets_of_grasp_lists():
     labels, boxes = to_detection_targets(as_array([Grasp(10, 10, 45, 20, 6)]))
     assert labels.tolist() == [15] and boxes.tolist() == [[0.0, 7.0, 20.0, 13.0]]
+
+
+def test_what_is_trainable_decides_the_epochs_and_a_heads_only_training_leaves_the_backbone(prepared_root, tmp_path):
+    assert training_epochs("all", 4, 1, fine_tuning=True) == (4, 1)
+    assert training_epochs("none", 4, 1, fine_tuning=True) == (0, 0)
+    with pytest.raises(ValueError, match="init_from"):
+        training_epochs("none", 4, 1, fine_tuning=False)  # nothing would ever train the random weights
+    with pytest.raises(ValueError, match="trainable"):
+        training_epochs("backbone", 4, 1, fine_tuning=True)
+
+    epochs, frozen = training_epochs("heads", 2, 0, fine_tuning=True)
+    torch.manual_seed(0)
+    module = GraspLitModule(model=TINY, lr=1e-3)
+    start = {name: p.detach().clone() for name, p in module.model.named_parameters()}
+    datamodule = GraspDataModule(prepared_root, None, "labels", "labels", bins=19, batch_size=3)
+    callbacks = (FreezeFirstEpochs("model.backbone", frozen),)
+    fit(module, datamodule, tmp_path, {}, TrainerConfig(), epochs, MONITOR, callbacks=callbacks, keep="last")
+    moved = {name for name, p in module.model.named_parameters() if not torch.equal(p, start[name])}
+    convolutions = {f"{name}.weight" for name, part in module.model.named_modules() if isinstance(part, nn.Conv2d)}
+    convolutions = {name for name in convolutions if name.startswith("backbone.")}
+    assert convolutions and not moved & convolutions  # frozen both epochs (the batch norms adapt)
+    assert any(name.startswith("roi_heads.") for name in moved)
 
 
 @pytest.mark.slow  # two trainings, about a minute

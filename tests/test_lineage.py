@@ -143,13 +143,16 @@ def test_a_frozen_part_waits_for_its_epoch(prepared_root):
     assert moved(second, first, "encoder.")  # thawed: it trains with the rest, in the same optimizer
 
 
-@pytest.mark.parametrize("mode, epochs, kept", [("min", 1, False), ("max", 1, True), ("min", 0, True)])
+@pytest.mark.parametrize(
+    "mode, epochs, kept, keep",
+    [("min", 1, False, "best"), ("max", 1, True, "best"), ("min", 0, True, "best"), ("min", 0, True, "last")],
+)
 def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(
-    prepared_root, tmp_path, mode, epochs, kept
+    prepared_root, tmp_path, mode, epochs, kept, keep
 ):
     # Training lowers the validation loss from these random weights: monitored for its minimum an epoch
     # beats the start; monitored for its maximum (as though lower were worse) none does. With no epoch
-    # (max_epochs 0: fine-tune only the other model) nothing can beat it.
+    # (max_epochs 0, trainable: none) nothing can beat it, whichever weights are kept.
     module = tiny_segmenter(seed=0)
     start = {name: p.detach().clone() for name, p in module.model.state_dict().items()}
     result = fit(
@@ -162,6 +165,7 @@ def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(
         monitor="val/loss",
         mode=mode,
         start_competes=True,
+        keep=keep,
     )
     chosen = load_trained(SegmenterLitModule, tmp_path).model.state_dict()
     assert result.kept_start is kept and result.best_checkpoint == tmp_path / "best.ckpt"

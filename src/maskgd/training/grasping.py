@@ -35,6 +35,22 @@ def variant_whitening(variant: str, whiten_training_with: str) -> tuple[str, str
     return {"maskgd": (whiten_training_with, "predicted"), "whole_image": ("none", "none")}[variant]
 
 
+TRAINABLE = ("all", "heads", "none")
+
+
+def training_epochs(trainable: str, max_epochs: int, freeze_epochs: int, fine_tuning: bool) -> tuple[int, int]:
+    """The epochs a detector trains and, of them, those its backbone stays frozen, for what is
+    ``trainable``: ``all`` (the backbone thaws after ``freeze_epochs``), ``heads`` (the backbone frozen
+    throughout) or ``none`` (no epoch: a fine-tuning's parent as it is, still validated and registered)."""
+    if trainable not in TRAINABLE:
+        raise ValueError(f"trainable must be one of {TRAINABLE}, got {trainable!r}")
+    if trainable == "none":
+        if not fine_tuning:
+            raise ValueError("trainable: none keeps a parent's weights, so it needs init_from (not none)")
+        return 0, 0
+    return max_epochs, max_epochs if trainable == "heads" else freeze_epochs
+
+
 class GraspViews(Dataset):
     """A part's views as detector inputs (0-1 float tensors) and targets (angle labels, boxes).
 

@@ -353,7 +353,7 @@ def fit(
     if keep == "last":
         score = trainer.callback_metrics.get(monitor)
         best_checkpoint = checkpoint_dir / "best.ckpt"
-        if rank_zero:
+        if rank_zero and (checkpoint_dir / "last.ckpt").exists():  # absent after no epoch (max_epochs 0)
             shutil.copyfile(checkpoint_dir / "last.ckpt", best_checkpoint)
     else:
         score = best.best_model_score
