@@ -30,9 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
-import sys
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
@@ -47,7 +45,7 @@ from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 
 from bench_real_frames import stage_checkpoint, stage_methods
-from common import REPO, clone_env, context, timed_dvc
+from common import REPO, context, timed_dvc, workspace_kept
 
 PROFILE = REPO / "profiles" / "finetune.yaml"
 RUNS = ("from_scratch", "fine_tuned")
@@ -169,31 +167,6 @@ def results_of(project: Path, stages: dict, total: float) -> dict:
             for decision in json.loads((project / "reports/promotion.json").read_text())["decisions"]
         },
     }
-
-
-@contextmanager
-def workspace_kept(project: Path):
-    """Run experiments in ``project`` and leave it as it was: its tracked files (a `bench_repro.py --keep`
-    clone's run is its uncommitted dvc.lock and metrics), the outputs that dvc.lock names, and the
-    registry's aliases (an experiment's evaluate stage promotes its versions), so that a later
-    benchmark on it reads its own models and starts from its own champions."""
-    # A commit object of the tracked changes, the workspace untouched; empty where there are none.
-    snapshot = subprocess.run(["git", "stash", "create"], cwd=project, check=True, capture_output=True, text=True)
-    client = use_store(project)
-    names = [model.name for model in client.search_registered_models()]
-    aliases = {name: client.get_registered_model(name).aliases for name in names}  # searches leave them out
-    try:
-        yield
-    finally:
-        subprocess.run(["git", "checkout", "-q", snapshot.stdout.strip() or "HEAD", "--", "."], cwd=project, check=True)
-        subprocess.run(["git", "reset", "-q"], cwd=project, check=True)  # checked out from a commit: unstaged again
-        dvc = [sys.executable, "-m", "dvc", "checkout", "-q", "--force"]
-        subprocess.run(dvc, cwd=project, env=clone_env(project), check=True)
-        for name, kept in aliases.items():
-            for alias in set(client.get_registered_model(name).aliases) - set(kept):
-                client.delete_registered_model_alias(name, alias)
-            for alias, version in kept.items():
-                client.set_registered_model_alias(name, alias, str(version))
 
 
 def main() -> None:

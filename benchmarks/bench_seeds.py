@@ -4,7 +4,9 @@ Runs the training and evaluation stages again with each seed (both training stag
 experiments in a clone whose data stages are done (``--clone``, e.g. the folder ``bench_repro.py
 --keep`` left), or in a fresh clone of this commit after a full ``dvc repro``; the data stages are
 cached, so only the models change. Prints each seed's figures and their mean, standard deviation and
-range. Not part of the default run: about 10 minutes a seed on 2 CPU cores.
+range. The clone is left as it was found: its files, models and registry aliases (an experiment's
+evaluate stage may promote a seed's models, which a later fine-tuning would then start from). Not part
+of the default run: about 10 minutes a seed on 2 CPU cores.
 
     python benchmarks/bench_seeds.py [--clone DIR] [--seeds 0 1 2]
 """
@@ -20,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import clone_env, context, fresh_clone
+from common import clone_env, context, fresh_clone, workspace_kept
 
 # (block of metrics/evaluate.json, method): the figures whose spread a reader needs.
 HEADLINE = [
@@ -76,7 +78,8 @@ def main() -> None:
         if clone is None:
             clone = fresh_clone(Path(scratch) / "maskgd")
             subprocess.run([sys.executable, "-m", "dvc", "repro"], cwd=clone, env=clone_env(clone), check=True)
-        runs = [run_seed(clone, seed) for seed in args.seeds]
+        with workspace_kept(clone):  # a --clone stays as it was: its outputs, models and champions
+            runs = [run_seed(clone, seed) for seed in args.seeds]
     print(
         json.dumps(
             {"benchmark": "headline figures over training seeds", **context(), "runs": runs, "spread": spread(runs)},

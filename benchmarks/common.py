@@ -10,6 +10,8 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -136,3 +138,30 @@ def trained_project(description: str) -> tuple[Path, dict, dict[str, torch.nn.Mo
         for name, folder in (("maskgd", "grasp"), ("whole_image", "grasp_whole_image"))
     }
     return project, params, detectors
+
+
+@contextmanager
+def workspace_kept(project: Path) -> Iterator[None]:
+    """Run experiments in ``project`` and leave it as it was: its tracked files (a `bench_repro.py --keep`
+    clone's run is its uncommitted dvc.lock and metrics), the outputs that dvc.lock names, and the
+    registry's aliases (an experiment's evaluate stage promotes its versions), so that a later
+    benchmark on it reads its own models and starts from its own champions."""
+    from maskgd.tracking import use_store  # MLflow: only for the benchmarks that run experiments
+
+    # A commit object of the tracked changes, the workspace untouched; empty where there are none.
+    snapshot = subprocess.run(["git", "stash", "create"], cwd=project, check=True, capture_output=True, text=True)
+    client = use_store(project)
+    names = [model.name for model in client.search_registered_models()]
+    aliases = {name: client.get_registered_model(name).aliases for name in names}  # searches leave them out
+    try:
+        yield
+    finally:
+        subprocess.run(["git", "checkout", "-q", snapshot.stdout.strip() or "HEAD", "--", "."], cwd=project, check=True)
+        subprocess.run(["git", "reset", "-q"], cwd=project, check=True)  # checked out from a commit: unstaged again
+        dvc = [sys.executable, "-m", "dvc", "checkout", "-q", "--force"]
+        subprocess.run(dvc, cwd=project, env=clone_env(project), check=True)
+        for name, kept in aliases.items():
+            for alias in set(client.get_registered_model(name).aliases) - set(kept):
+                client.delete_registered_model_alias(name, alias)
+            for alias, version in kept.items():
+                client.set_registered_model_alias(name, alias, str(version))

@@ -80,7 +80,7 @@ def _run(cwd: Path, *command: str) -> None:
     subprocess.run(command, cwd=cwd, check=True, capture_output=True, env=common.clone_env(cwd))
 
 
-def test_fine_tuning_experiments_leave_the_clone_as_its_own_run_left_it(tmp_path):
+def test_experiments_leave_the_clone_as_its_own_run_left_it(tmp_path):
     """A `bench_repro.py --keep` clone's run is uncommitted: its tracked files, the outputs they name and
     its champions come back after the experiments, which check the committed files out, write outputs
     of their own and promote their versions."""
@@ -100,7 +100,7 @@ def test_fine_tuning_experiments_leave_the_clone_as_its_own_run_left_it(tmp_path
     for _ in range(2):
         client.create_model_version("maskgd-grasp", source=(tmp_path / "model").as_uri())
     client.set_registered_model_alias("maskgd-grasp", "champion", "1")
-    with bench_finetune.workspace_kept(tmp_path):
+    with common.workspace_kept(tmp_path):
         _run(tmp_path, *git, "checkout", "-q", "--", ".")
         data.write_text("an experiment")
         _run(tmp_path, *dvc, "add", "-q", "data.txt")
