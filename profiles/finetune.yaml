@@ -15,15 +15,17 @@ train_segmenter.max_epochs: 3         # passes over the training views (why 3: d
 train_segmenter.keep: best              # a few frames: the parent stays unless an epoch beats it on validation
 train_grasp.init_from.maskgd: models:/maskgd-grasp@champion
 train_grasp.init_from.whole_image: models:/maskgd-grasp-whole-image@champion
-# Each detector's part that trains, as chosen on the Cornell validation folds (docs/benchmarks.md):
-# Mask-GD's detector stays its champion (the fine-tuned segmenter brings the frames' objects to it);
-# the whole-image detector trains its heads on the backbone it has.
+# Each detector's part that trains: none of either, as chosen on the Cornell validation folds over the
+# whole network, its heads, a gentler rate and none (docs/benchmarks.md): on a few dozen frames every
+# detector training lost to its champion. The segmenter alone learns the frames' objects.
 train_grasp.trainable.maskgd: none
-train_grasp.trainable.whole_image: heads
+train_grasp.trainable.whole_image: none
+# The recipe a detector set to train (all, or heads) follows, as measured before.
+train_grasp.freeze_epochs: 1
 train_grasp.lr: 0.0003
 train_grasp.warmup_steps: 10
 train_grasp.max_epochs: 4
-train_grasp.batch_size: 4               # the recipe as measured (docs/benchmarks.md): a few frames, twice the steps
+train_grasp.batch_size: 4               # a few frames, twice the steps
 train_grasp.keep: best                  # a few frames: the parent stays unless an epoch beats it on validation
 # The real frames are the training data here: no zero-shot check on frames that trained.
 evaluate.real_frames: []

@@ -305,9 +305,10 @@ def test_a_users_frames_fine_tune_the_champions_into_the_promoted_pipeline(proje
         tuned = json.loads((project / f"metrics/{metrics}.json").read_text())
         assert (tuned["parent"], str(tuned["registered_version"])) == (f"models:/{name}/1", "2")
         assert client.get_model_version(name, "2").tags["parent.version"] == "1"
-    # The profile leaves Mask-GD's detector as its champion (trainable: none): no epoch, the parent kept.
-    maskgd_detector = json.loads((project / "metrics/train_grasp_maskgd.json").read_text())
-    assert (maskgd_detector["epochs"], maskgd_detector["kept_parent"]) == (0, True)
+    # The profile leaves both detectors as their champions (trainable: none): no epoch, the parent kept.
+    for variant in ("maskgd", "whole_image"):
+        detector = json.loads((project / f"metrics/train_grasp_{variant}.json").read_text())
+        assert (detector["epochs"], detector["kept_parent"]) == (0, True)
     evaluation = json.loads((project / "metrics/evaluate.json").read_text())
     assert evaluation["image_wise"]["images"] + evaluation["object_wise"]["images"] > 0
     assert "real_frames" not in evaluation  # they trained: the profile turns the zero-shot check off
