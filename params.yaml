@@ -194,7 +194,7 @@ train_grasp:
     whole_image: none
   freeze_epochs: 0
   # What of each detector trains: all (the backbone after freeze_epochs), heads (the backbone frozen
-  # throughout) or none (no epoch: its init_from as it is; the fine-tuning profile's choice for Mask-GD).
+  # throughout) or none (no epoch: its init_from as it is; the fine-tuning profile's choice for both).
   trainable:
     maskgd: all
     whole_image: all
