@@ -28,7 +28,8 @@ from maskgd.data.synthetic import (
 )
 from maskgd.data.synthetic.camera import sense_depth
 from maskgd.data.synthetic.config import POSE_SCALE
-from maskgd.data.synthetic.objects import graspable, narrowest_width, rectangle
+from maskgd.data.synthetic.labels import top_face_grasps
+from maskgd.data.synthetic.objects import STANDING_BOX, graspable, narrowest_width, rectangle
 from maskgd.masks import mask_iou
 from maskgd.metrics import image_successes, rectangle_match
 from maskgd.table import table_height
@@ -246,6 +247,7 @@ def test_cli_synthesize_and_inspect(tmp_path, capsys):
         {"max_grasps": 0},
         {"label_tries": 0},
         {"neutral_share": 1.5},
+        {"standing_boxes": -0.1},
     ],
 )
 def test_bad_configs_are_refused(bad):
@@ -269,6 +271,43 @@ def test_the_neutral_share_recolours_objects_and_leaves_their_shapes_alone():
     )  # the same draws, more of them neutral
     assert np.mean([neutral(o) for o in few]) == pytest.approx(0.15, abs=0.05)
     assert np.mean([neutral(o) for o in many]) == pytest.approx(0.5, abs=0.06)
+
+
+def test_standing_boxes_replace_some_objects_and_leave_the_others_as_they_were():
+    plain = [make_object(SyntheticConfig(), i) for i in range(200)]
+    mixed = [make_object(SyntheticConfig(standing_boxes=0.3), i) for i in range(200)]
+    standing = [b.shape == STANDING_BOX for b in mixed]
+    assert np.mean(standing) == pytest.approx(0.3, abs=0.07)
+    for a, b, replaced in zip(plain, mixed, standing, strict=True):
+        if not replaced:  # the choice draws from a stream of its own: the rest keep their bytes
+            assert a == replace(b, parts=a.parts) and all(map(np.array_equal, a.parts, b.parts))
+
+
+def test_a_standing_box_is_grasped_across_its_top_face_only():
+    config = SyntheticConfig()
+    top = rectangle(100, 20, 300, 200)  # along x, 20 pixels thick: a gripper closes along y
+    positives, negatives = top_face_grasps(top, config, np.random.default_rng(0))
+    assert len(positives) >= 3 and len(negatives) == min(len(positives), config.max_negatives)
+    for g in positives:
+        assert abs(abs(g.theta) - 90) < 8 and g.w == pytest.approx(20 + 2 * config.finger_margin)
+        assert g.y == pytest.approx(200) and 250 + g.h / 2 <= g.x <= 350 - g.h / 2  # the jaw stays on the face
+    assert not any(rectangle_match(n, positives) for n in negatives)
+    assert top_face_grasps(rectangle(100, 120, 300, 200), config, np.random.default_rng(0)) == ([], [])
+
+
+def test_a_standing_boxs_scene_shows_its_top_face_highest_and_its_front_falling_to_the_table():
+    config = SyntheticConfig(images=3, images_per_object=1, standing_boxes=1.0)
+    tables = make_tables(config)
+    for index in range(config.images):
+        scene, obj = render_scene(config, index, tables), make_object(config, index)
+        assert obj.shape == STANDING_BOX and len(scene.grasps) >= 2
+        heights = scene.heights[scene.mask]
+        # The grasps' centres lie on the top face, at the box's full height; the front face's far
+        # edge comes down to the table.
+        for g in scene.grasps:
+            assert scene.heights[int(g.y), int(g.x)] >= 0.95 * obj.height_m
+        assert np.percentile(heights, 2) < 0.15 * obj.height_m
+        assert (heights < 0.9 * obj.height_m).mean() > 0.5  # most of what the camera sees is the front
 
 
 def scenes_of(shape: str, images: int = 70) -> list:

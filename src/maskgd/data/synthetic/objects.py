@@ -5,7 +5,10 @@ and U shapes, rings and mugs whose centroid lies off the object or on a part too
 with a head and a shaft, alongside boxes, discs, bars and irregular polygons; and pens, thin and barely
 raised (a marker lies 1-2 cm high), which a height channel hardly shows, so that the segmenter learns to
 find an object by its colours too, as Cornell's pens and markers need. Each object has its own size and
-proportions, so a fixed-size rectangle fits only some of them.
+proportions, so a fixed-size rectangle fits only some of them. Where the configuration asks for them,
+some objects are cartons standing on an edge (:data:`STANDING_BOX`), seen at a slant as Cornell's
+camera sees its cereal and popcorn boxes: a narrow top face and the front face below it, whose height
+falls from the top's to the table's, and which a gripper holds only across the top face.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maskgd.data.synthetic.config import OBJECT, POSE_SCALE, SyntheticConfig, stream
+from maskgd.data.synthetic.config import HEIGHT, OBJECT, POSE_SCALE, STANDING, WIDTH, SyntheticConfig, stream
 from maskgd.data.synthetic.drawing import COLS, ROWS, hsv_colour
 
 SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen")
@@ -23,6 +26,9 @@ SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", 
 _SHAPE_WEIGHTS = np.array([1, 1, 1, 2, 1, 2, 1, 2, 2, 2, 1, 2], dtype=np.float64) / 18
 # A pen's height above the table is its diameter, in metres.
 _PEN_HEIGHT_M = (0.007, 0.016)
+# A carton on its edge: its parts are its top face, then its front face (:func:`standing_box_parts`).
+STANDING_BOX = "standing_box"
+_STANDING_HEIGHT_M = (0.1, 0.22)
 
 
 @dataclass(frozen=True)
@@ -37,6 +43,7 @@ class ObjectSpec:
     second_colour: tuple[int, int, int]
     texture: str
     height_m: float
+    top_shade: float = 1.0  # a standing box's top face against its front, in brightness
 
 
 def rectangle(length: float, width: float, cx: float = 0.0, cy: float = 0.0) -> np.ndarray:
@@ -123,12 +130,23 @@ def shape_parts(shape: str, rng: np.random.Generator) -> list[np.ndarray]:
     raise ValueError(f"unknown shape {shape!r}")
 
 
+def standing_box_parts(rng: np.random.Generator) -> list[np.ndarray]:
+    """A carton on its edge as the camera sees it at a slant: the top face (its length by the box's
+    thickness) and, adjoining it, the front face, foreshortened."""
+    length, thickness, front = rng.uniform(70, 125), rng.uniform(14, 30), rng.uniform(40, 80)
+    return [rectangle(length, thickness, 0, -front / 2), rectangle(length, front + 1, 0, thickness / 2 - 0.5)]
+
+
 def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
-    """Object ``object_id``: the first objects take every shape in turn, the rest draw one. Its size
-    (``config.object_scale``) and proportions (squashed up to 20% one way) are its own."""
+    """Object ``object_id``: the first objects take every shape in turn, the rest draw one; with
+    ``config.standing_boxes``, an object may be a standing box instead, drawn from a stream of its own
+    so that the others keep theirs. Its size (``config.object_scale``) and proportions (squashed up
+    to 20% one way) are its own."""
     rng = stream(config, OBJECT, object_id)
     shape = SHAPES[object_id % len(SHAPES)] if object_id < len(SHAPES) else str(rng.choice(SHAPES, p=_SHAPE_WEIGHTS))
-    parts = shape_parts(shape, rng)
+    if config.standing_boxes and stream(config, STANDING, object_id).random() < config.standing_boxes:
+        shape = STANDING_BOX
+    parts = standing_box_parts(rng) if shape == STANDING_BOX else shape_parts(shape, rng)
     squash = rng.uniform(0.83, 1.2)
     size = np.array([squash, 1 / squash]) * rng.uniform(*config.object_scale)
     if shape in ("mug", "ring"):  # smaller, a mug's body fits the gripper and a ring's hole closes up
@@ -141,15 +159,35 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
     # coloured; all kept away from pure white, which is what the segmenter paints the background.
     neutral = rng.random() < config.neutral_share
     colour = hsv_colour(rng, (0.0, 0.12), (0.08, 0.85)) if neutral else hsv_colour(rng, (0.35, 1.0), (0.3, 0.85))
+    second_colour = hsv_colour(rng, (0.2, 1.0), (0.2, 0.8))
+    kind = str(rng.choice(["solid", "stripes", "checker", "speckle"]))
+    if shape == STANDING_BOX:
+        height_m = rng.uniform(*_STANDING_HEIGHT_M)
+    else:
+        height_m = rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)  # a phone to a mug
     return ObjectSpec(
         object_id=object_id,
         shape=shape,
         parts=tuple(part - centroid for part in parts),
         colour=colour,
-        second_colour=hsv_colour(rng, (0.2, 1.0), (0.2, 0.8)),
-        texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
-        height_m=float(rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)),  # a phone to a mug
+        second_colour=second_colour,
+        texture=kind,
+        height_m=float(height_m),
+        top_shade=float(rng.uniform(0.6, 1.3)) if shape == STANDING_BOX else 1.0,
     )
+
+
+def surface_heights(obj: ObjectSpec, parts: list[np.ndarray]) -> np.ndarray | float:
+    """The height above the table (metres) of the object placed as ``parts``, at every pixel of the
+    frame: its ``height_m`` all over, or for a standing box its top face's, falling across the front
+    face to the table at the face's far edge."""
+    if obj.shape != STANDING_BOX:
+        return obj.height_m
+    face = parts[1]
+    down = face[3] - face[0]  # from the edge the top face adjoins to the edge on the table
+    ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH]
+    along = ((xs - face[0][0]) * down[0] + (ys - face[0][1]) * down[1]) / float(down @ down)
+    return (obj.height_m * (1 - np.clip(along, 0, 1))).astype(np.float32)
 
 
 def narrowest_width(points: np.ndarray) -> float:
