@@ -295,19 +295,19 @@ def test_a_standing_box_is_grasped_across_its_top_face_only():
     assert top_face_grasps(rectangle(100, 120, 300, 200), config, np.random.default_rng(0)) == ([], [])
 
 
-def test_a_standing_boxs_scene_shows_its_top_face_highest_and_its_front_falling_to_the_table():
-    config = SyntheticConfig(images=3, images_per_object=1, standing_boxes=1.0)
+def test_a_standing_box_shows_its_top_face_on_the_far_side_and_its_sides_falling_towards_the_camera():
+    config = SyntheticConfig(images=4, images_per_object=1, standing_boxes=1.0)
     tables = make_tables(config)
     for index in range(config.images):
         scene, obj = render_scene(config, index, tables), make_object(config, index)
         assert obj.shape == STANDING_BOX and len(scene.grasps) >= 2
-        heights = scene.heights[scene.mask]
-        # The grasps' centres lie on the top face, at the box's full height; the front face's far
-        # edge comes down to the table.
+        # The grasps lie on the top face, at the box's full height; below each in the image (a camera
+        # leaning from the table's front) the sides come down to the table.
         for g in scene.grasps:
-            assert scene.heights[int(g.y), int(g.x)] >= 0.95 * obj.height_m
-        assert np.percentile(heights, 2) < 0.15 * obj.height_m
-        assert (heights < 0.9 * obj.height_m).mean() > 0.5  # most of what the camera sees is the front
+            x, y = int(g.x), int(g.y)
+            assert scene.heights[y, x] >= 0.95 * obj.height_m
+            bottom = np.nonzero(scene.mask[:, x])[0].max()
+            assert bottom > y + 10 and scene.heights[bottom, x] < 0.25 * obj.height_m
 
 
 def scenes_of(shape: str, images: int = 70) -> list:

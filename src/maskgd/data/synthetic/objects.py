@@ -15,10 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
-from maskgd.data.synthetic.config import HEIGHT, OBJECT, POSE_SCALE, STANDING, WIDTH, SyntheticConfig, stream
-from maskgd.data.synthetic.drawing import COLS, ROWS, hsv_colour
+from maskgd.data.synthetic.config import HEIGHT, OBJECT, POSE_SCALE, STANDING, SyntheticConfig, stream
+from maskgd.data.synthetic.drawing import COLS, ROWS, fill, hsv_colour
 
 SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen")
 # Shapes whose grasps lie off the centroid or off the principal axis are drawn twice as often, and pens,
@@ -43,7 +44,8 @@ class ObjectSpec:
     second_colour: tuple[int, int, int]
     texture: str
     height_m: float
-    top_shade: float = 1.0  # a standing box's top face against its front, in brightness
+    top_shade: float = 1.0  # a standing box's top face against its sides, in brightness
+    front_px: float = 0.0  # how far a standing box's sides reach below its top face in the image
 
 
 def rectangle(length: float, width: float, cx: float = 0.0, cy: float = 0.0) -> np.ndarray:
@@ -130,11 +132,22 @@ def shape_parts(shape: str, rng: np.random.Generator) -> list[np.ndarray]:
     raise ValueError(f"unknown shape {shape!r}")
 
 
-def standing_box_parts(rng: np.random.Generator) -> list[np.ndarray]:
-    """A carton on its edge as the camera sees it at a slant: the top face (its length by the box's
-    thickness) and, adjoining it, the front face, foreshortened."""
+def standing_box_parts(rng: np.random.Generator) -> tuple[list[np.ndarray], float]:
+    """A carton on its edge: its top face (its length by the box's thickness), and how far below it
+    in the image its sides reach (its height, foreshortened by the camera's slant), in pixels."""
     length, thickness, front = rng.uniform(70, 125), rng.uniform(14, 30), rng.uniform(40, 80)
-    return [rectangle(length, thickness, 0, -front / 2), rectangle(length, front + 1, 0, thickness / 2 - 0.5)]
+    return [rectangle(length, thickness)], front
+
+
+def as_seen(obj: ObjectSpec, parts: list[np.ndarray], scale: float) -> list[np.ndarray]:
+    """The parts the camera sees of ``obj`` placed as ``parts`` at ``scale``: as they are, or for a
+    standing box, its top face and beside it its sides, the top face swept straight down the image (a
+    camera leaning over the table from its front sees the top on the far side however the box turns)."""
+    if obj.shape != STANDING_BOX:
+        return parts
+    top = parts[0]
+    sides = cv2.convexHull(np.concatenate([top, top + [0, obj.front_px * scale]]).astype(np.float32))
+    return [top, sides[:, 0].astype(np.float64)]
 
 
 def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
@@ -146,13 +159,13 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
     shape = SHAPES[object_id % len(SHAPES)] if object_id < len(SHAPES) else str(rng.choice(SHAPES, p=_SHAPE_WEIGHTS))
     if config.standing_boxes and stream(config, STANDING, object_id).random() < config.standing_boxes:
         shape = STANDING_BOX
-    parts = standing_box_parts(rng) if shape == STANDING_BOX else shape_parts(shape, rng)
+    parts, front_px = standing_box_parts(rng) if shape == STANDING_BOX else (shape_parts(shape, rng), 0.0)
     squash = rng.uniform(0.83, 1.2)
     size = np.array([squash, 1 / squash]) * rng.uniform(*config.object_scale)
     if shape in ("mug", "ring"):  # smaller, a mug's body fits the gripper and a ring's hole closes up
         size = np.clip(size, 1.0, 1.15)
     parts = [part * size for part in parts]
-    if len(parts) == 1:
+    if len(parts) == 1 and shape != STANDING_BOX:  # a standing box is held across its top face only
         parts = [graspable(parts[0], config)]
     centroid = np.concatenate(parts).mean(axis=0)
     # Some are black, grey or pale (real objects often are: a phone, a white rack), the rest
@@ -174,20 +187,24 @@ def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
         texture=kind,
         height_m=float(height_m),
         top_shade=float(rng.uniform(0.6, 1.3)) if shape == STANDING_BOX else 1.0,
+        front_px=float(front_px * np.sqrt(size.prod())),
     )
 
 
 def surface_heights(obj: ObjectSpec, parts: list[np.ndarray]) -> np.ndarray | float:
-    """The height above the table (metres) of the object placed as ``parts``, at every pixel of the
-    frame: its ``height_m`` all over, or for a standing box its top face's, falling across the front
-    face to the table at the face's far edge."""
+    """The height above the table (metres) of the object seen as ``parts`` (:func:`as_seen`), at
+    every pixel of the frame: its ``height_m`` all over, or for a standing box its top face's,
+    falling down its sides to the table at the far end of the sweep."""
     if obj.shape != STANDING_BOX:
         return obj.height_m
-    face = parts[1]
-    down = face[3] - face[0]  # from the edge the top face adjoins to the edge on the table
-    ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH]
-    along = ((xs - face[0][0]) * down[0] + (ys - face[0][1]) * down[1]) / float(down @ down)
-    return (obj.height_m * (1 - np.clip(along, 0, 1))).astype(np.float32)
+    top = fill([parts[0]])
+    columns = top.any(axis=0)
+    # Below the top face's lowest pixel in each column, the sides come down towards the camera.
+    lowest = np.where(columns, HEIGHT - 1 - np.argmax(top[::-1], axis=0), 0)
+    below = np.arange(HEIGHT)[:, None] - lowest[None, :]
+    reach = np.ptp(parts[1][:, 1]) - np.ptp(parts[0][:, 1])  # how far the sides reach below the top
+    fall = np.clip(below / max(reach, 1.0), 0, 1)
+    return np.where(top, obj.height_m, obj.height_m * (1 - fall)).astype(np.float32)
 
 
 def narrowest_width(points: np.ndarray) -> float:

@@ -41,7 +41,7 @@ from maskgd.data.synthetic.config import (
 )
 from maskgd.data.synthetic.drawing import fill, place, smooth_noise
 from maskgd.data.synthetic.labels import find_grasps, top_face_grasps
-from maskgd.data.synthetic.objects import STANDING_BOX, ObjectSpec, make_object, surface_heights, texture
+from maskgd.data.synthetic.objects import STANDING_BOX, ObjectSpec, as_seen, make_object, surface_heights, texture
 from maskgd.grasp import Grasp
 from maskgd.parallel import map_in_processes
 
@@ -73,7 +73,7 @@ def _pose(obj: ObjectSpec, config: SyntheticConfig, rng: np.random.Generator) ->
     """The object turned, a little foreshortened, and moved anywhere its grasps stay in the work area
     (None when this turn does not fit)."""
     turn, scale, tilt = rng.uniform(0, 360), rng.uniform(*POSE_SCALE), rng.uniform(-0.0012, 0.0012, 2)
-    parts = place(obj.parts, turn, np.zeros(2), scale, tilt)
+    parts = as_seen(obj, place(obj.parts, turn, np.zeros(2), scale, tilt), scale)
     points = np.concatenate(parts)
     x0, y0, x1, y1 = work_area_box(config)
     low = np.array([x0, y0]) + config.grasp_reach - points.min(axis=0)
@@ -239,7 +239,8 @@ def render_multi_object_scene(
     for object_id in object_ids:
         obj = make_object(config, object_id)
         for _attempt in range(40):
-            parts = place(obj.parts, rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(*POSE_SCALE))
+            turn, centre, scale = rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(*POSE_SCALE)
+            parts = as_seen(obj, place(obj.parts, turn, centre, scale), scale)
             mask = fill(parts)
             if not (mask & ~region).any() and not (mask & occupied).any():
                 occupied |= mask
