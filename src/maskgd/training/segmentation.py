@@ -127,7 +127,8 @@ def iou_and_dice(predicted: torch.Tensor, targets: torch.Tensor) -> tuple[torch.
     )
 
 
-#: The validation figure that chooses the epoch a training keeps: the mean mask IoU.
+#: The validation figure that chooses the epoch a training keeps: the mean mask IoU (or
+#: :data:`maskgd.training.mask_grasps.GRASP_MONITOR`).
 MONITOR = "val/iou"
 
 
