@@ -124,15 +124,12 @@ stages:
       - pipelines/train_segmenter.py
       - pipelines/common.py
       - models/parents/segmenter.json
-      - models/parents/grasp.json  # the detector a grasp_accuracy monitor scores the masks with
       - src/maskgd/augment.py
       - src/maskgd/data
       - src/maskgd/grasp.py
       - src/maskgd/lineage.py
       - src/maskgd/masks.py
-      - src/maskgd/metrics.py
       - src/maskgd/models/__init__.py
-      - src/maskgd/models/detector.py
       - src/maskgd/models/segmenter.py
       - src/maskgd/models/weights.py
       - src/maskgd/overlays.py
@@ -146,7 +143,6 @@ stages:
     params:
       - trainer
       - train_segmenter
-      - train_grasp.model
     outs:
       # persist: an interrupted run resumes from last.ckpt (the fingerprint inside says whether it may)
       - models/segmenter:

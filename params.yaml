@@ -146,10 +146,6 @@ train_segmenter:
   # The weights kept, as train_grasp.keep: the last epoch's, or the epoch best on the validation
   # views' IoU (best). On the other world the last did better (docs/benchmarks.md).
   keep: last
-  # The validation figure best and a competing parent are judged by: iou (the masks against the
-  # labelled ones) or grasp_accuracy (Mask-GD's top-1 on the validation views whitened by the
-  # segmenter's masks, with the detector train_grasp starts from: a fine-tuning's init_from.maskgd).
-  monitor: iou
   batch_size: 8           # views per optimiser step
   lr: 0.003
   weight_decay: 0.0001

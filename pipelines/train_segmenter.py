@@ -2,26 +2,19 @@
 
 With ``init_from`` (resolved by the resolve_parents stage) it starts from the parent's weights, the
 encoder frozen for the first ``freeze_epochs``, and the run and the registered version name the parent;
-the parent's own weights are kept unless an epoch beats them on validation (``kept_parent``). The
-validation figure that decides (``monitor``) is the mask IoU, or ``grasp_accuracy``: the top-1 accuracy
-of the detector the train_grasp stage starts from (its ``init_from.maskgd``) on the validation views
-whitened by the segmenter's masks.
+the parent's own weights are kept unless an epoch beats them on validation (``kept_parent``).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
 import torch
 
 from maskgd.augment import AppearanceConfig
-from maskgd.data.prepared import read_view_config
 from maskgd.tracking import SEGMENTER, provenance_tags, register_pytorch_model
-from maskgd.training.grasping import GraspLitModule
-from maskgd.training.mask_grasps import GRASP_MONITOR, GraspAccuracyOfMasks
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained, make_logger
 from maskgd.training.segmentation import (
     MONITOR,
@@ -34,19 +27,6 @@ from maskgd.training.segmentation import (
 from common import ROOT, dataset_params, load_params, start_from_parent, write_json
 
 CHECKPOINTS = Path("models/segmenter")
-MONITORS = ("iou", "grasp_accuracy")
-
-
-def grasp_judge(params: dict, prepared: Path) -> GraspAccuracyOfMasks:
-    """The callback that scores the segmenter by Mask-GD's detector as train_grasp will start it."""
-    grasping = params["train_grasp"]
-    detector = GraspLitModule.from_settings(grasping, asdict(read_view_config(prepared))).model
-    if start_from_parent("grasp", detector) is None:
-        raise SystemExit(
-            "train_segmenter.monitor: grasp_accuracy scores masks with the detector train_grasp starts from: "
-            "set train_grasp.init_from.maskgd"
-        )
-    return GraspAccuracyOfMasks(detector, prepared / "val", grasping["model"]["angle_bins"])
 
 
 def main() -> None:
@@ -60,9 +40,6 @@ def main() -> None:
     parent = start_from_parent("segmenter", module.model)
     lineage = parent.tags() if parent else {}
     tags = provenance_tags(ROOT, [str(prepared)]) | {"dataset": name, "stage": "train_segmenter"} | lineage
-    if stage["monitor"] not in MONITORS:
-        raise SystemExit(f"train_segmenter.monitor must be one of {MONITORS}, got {stage['monitor']!r}")
-    judge = (grasp_judge(params, prepared),) if stage["monitor"] == "grasp_accuracy" else ()
     result = fit(
         module,
         SegmentationDataModule(
@@ -78,9 +55,9 @@ def main() -> None:
         settings={"stage": stage, "trainer": params["trainer"], "data": tags, "parent": lineage},
         trainer_config=TrainerConfig(**params["trainer"]),
         max_epochs=stage["max_epochs"],
-        monitor=GRASP_MONITOR if judge else MONITOR,
+        monitor=MONITOR,
         make_logger=lambda run_id: make_logger(ROOT, SEGMENTER, f"{name}-segmenter", tags, run_id),
-        callbacks=(FreezeFirstEpochs("model.encoder", stage["freeze_epochs"]), *judge),
+        callbacks=(FreezeFirstEpochs("model.encoder", stage["freeze_epochs"]),),
         start_competes=parent is not None,
         keep=stage["keep"],
     )
@@ -94,7 +71,6 @@ def main() -> None:
     metrics = {
         "val_iou": round(float(iou.mean()), 4),
         "val_dice": round(float(dice.mean()), 4),
-        "monitor": stage["monitor"],
         **result.figures(version.version, parent.uri if parent else None),
     }
     write_json("metrics/train_segmenter.json", metrics)

@@ -11,19 +11,14 @@ import pytest
 import torch
 
 from maskgd import cli
-from maskgd.data.prepared import read_index, read_view
-from maskgd.grasp import DEFAULT_ANGLE_BINS
 from maskgd.lineage import ParentError, resolve_parent
 from maskgd.models.detector import DetectorConfig, build_detector
 from maskgd.models.weights import WeightsError, apply_weights
 from maskgd.registry import CHAMPION, describe, promote
 from maskgd.tracking import SEGMENTER, experiment_id, register_pytorch_model, use_store
-from maskgd.training.mask_grasps import GRASP_MONITOR, GraspAccuracyOfMasks
 from maskgd.training.parents import load_parent, parent_state
 from maskgd.training.run import FreezeFirstEpochs, TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
-
-from conftest import detection
 
 TINY = {"encoder": "vgg11", "width": 0.125, "decoder_channels": [8, 8, 16, 16], "input_size": 48}
 
@@ -177,37 +172,6 @@ def test_a_fine_tuning_keeps_its_parent_unless_an_epoch_beats_it_on_validation(
     assert all(torch.equal(chosen[k], start[k]) for k in start) is kept
     assert result.start_score == pytest.approx(validation_loss(tiny_segmenter(seed=0), prepared_root))
     assert result.figures(2, "models:/x/1")["kept_parent"] is kept and not (tmp_path / "start.ckpt").exists()
-
-
-class FindsWhatIsLeft(torch.nn.Module):
-    """A stand-in detector that answers the n-th view it is shown with that view's first labelled
-    grasp, where anything of the view is left unwhitened, and with nothing where it is all white."""
-
-    def __init__(self, truths):
-        super().__init__()
-        self.truths, self.shown = truths, 0
-
-    def forward(self, images):
-        answers = []
-        for image in images:
-            truth, self.shown = self.truths[self.shown % len(self.truths)], self.shown + 1
-            answers.append(detection([truth], [0.9]) if (image < 1).any() else detection([], []))
-        return answers
-
-
-@pytest.mark.parametrize("bias, accuracy", [(10.0, 1.0), (-10.0, 0.0)])
-def test_a_segmenter_can_be_judged_by_the_grasps_found_on_its_masks(prepared_root, bias, accuracy):
-    # A segmenter that marks everything leaves each view as it is, so the detector finds its grasp; one
-    # that marks nothing whitens it all, so the detector finds none: the figure follows the masks.
-    part = prepared_root / "val"
-    truths = [read_view(part, record).grasps[0] for record in read_index(part)]
-    module = tiny_segmenter(seed=0)
-    torch.nn.init.zeros_(module.model.heads[-1].weight)
-    torch.nn.init.constant_(module.model.heads[-1].bias, bias)
-    judge = GraspAccuracyOfMasks(FindsWhatIsLeft(truths), part, DEFAULT_ANGLE_BINS)
-    trainer = L.Trainer(callbacks=[judge], logger=False, enable_progress_bar=False, enable_model_summary=False)
-    figures = trainer.validate(module, SegmentationDataModule(prepared_root, batch_size=6), verbose=False)[0]
-    assert figures[GRASP_MONITOR] == accuracy and judge.detector.shown == len(truths)
 
 
 def test_validating_the_parent_first_leaves_the_training_as_it_would_be_without(prepared_root, tmp_path):

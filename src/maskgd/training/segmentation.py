@@ -127,8 +127,7 @@ def iou_and_dice(predicted: torch.Tensor, targets: torch.Tensor) -> tuple[torch.
     )
 
 
-#: The validation figure that chooses the epoch a training keeps: the mean mask IoU (or
-#: :data:`maskgd.training.mask_grasps.GRASP_MONITOR`).
+#: The validation figure that chooses the epoch a training keeps: the mean mask IoU.
 MONITOR = "val/iou"
 
 
