@@ -28,8 +28,7 @@ from maskgd.data.synthetic import (
 )
 from maskgd.data.synthetic.camera import sense_depth
 from maskgd.data.synthetic.config import POSE_SCALE
-from maskgd.data.synthetic.labels import top_face_grasps
-from maskgd.data.synthetic.objects import STANDING_BOX, graspable, narrowest_width, rectangle
+from maskgd.data.synthetic.objects import graspable, narrowest_width, rectangle
 from maskgd.masks import mask_iou
 from maskgd.metrics import image_successes, rectangle_match
 from maskgd.table import table_height
@@ -247,7 +246,6 @@ def test_cli_synthesize_and_inspect(tmp_path, capsys):
         {"max_grasps": 0},
         {"label_tries": 0},
         {"neutral_share": 1.5},
-        {"standing_boxes": -0.1},
     ],
 )
 def test_bad_configs_are_refused(bad):
@@ -271,43 +269,6 @@ def test_the_neutral_share_recolours_objects_and_leaves_their_shapes_alone():
     )  # the same draws, more of them neutral
     assert np.mean([neutral(o) for o in few]) == pytest.approx(0.15, abs=0.05)
     assert np.mean([neutral(o) for o in many]) == pytest.approx(0.5, abs=0.06)
-
-
-def test_standing_boxes_replace_some_objects_and_leave_the_others_as_they_were():
-    plain = [make_object(SyntheticConfig(), i) for i in range(200)]
-    mixed = [make_object(SyntheticConfig(standing_boxes=0.3), i) for i in range(200)]
-    standing = [b.shape == STANDING_BOX for b in mixed]
-    assert np.mean(standing) == pytest.approx(0.3, abs=0.07)
-    for a, b, replaced in zip(plain, mixed, standing, strict=True):
-        if not replaced:  # the choice draws from a stream of its own: the rest keep their bytes
-            assert a == replace(b, parts=a.parts) and all(map(np.array_equal, a.parts, b.parts))
-
-
-def test_a_standing_box_is_grasped_across_its_top_face_only():
-    config = SyntheticConfig()
-    top = rectangle(100, 20, 300, 200)  # along x, 20 pixels thick: a gripper closes along y
-    positives, negatives = top_face_grasps(top, config, np.random.default_rng(0))
-    assert len(positives) >= 3 and len(negatives) == min(len(positives), config.max_negatives)
-    for g in positives:
-        assert abs(abs(g.theta) - 90) < 8 and g.w == pytest.approx(20 + 2 * config.finger_margin)
-        assert g.y == pytest.approx(200) and 250 + g.h / 2 <= g.x <= 350 - g.h / 2  # the jaw stays on the face
-    assert not any(rectangle_match(n, positives) for n in negatives)
-    assert top_face_grasps(rectangle(100, 120, 300, 200), config, np.random.default_rng(0)) == ([], [])
-
-
-def test_a_standing_box_shows_its_top_face_on_the_far_side_and_its_sides_falling_towards_the_camera():
-    config = SyntheticConfig(images=4, images_per_object=1, standing_boxes=1.0)
-    tables = make_tables(config)
-    for index in range(config.images):
-        scene, obj = render_scene(config, index, tables), make_object(config, index)
-        assert obj.shape == STANDING_BOX and len(scene.grasps) >= 2
-        # The grasps lie on the top face, at the box's full height; below each in the image (a camera
-        # leaning from the table's front) the sides come down to the table.
-        for g in scene.grasps:
-            x, y = int(g.x), int(g.y)
-            assert scene.heights[y, x] >= 0.95 * obj.height_m
-            bottom = np.nonzero(scene.mask[:, x])[0].max()
-            assert bottom > y + 10 and scene.heights[bottom, x] < 0.25 * obj.height_m
 
 
 def scenes_of(shape: str, images: int = 70) -> list:

@@ -15,7 +15,7 @@ BACKGROUND_FAMILIES = ("plain", "wood", "fabric", "tiles", "clutter", "photo", "
 POSE_SCALE = (0.9, 1.1)
 
 # Random streams: one per purpose, so that changing one never shifts another.
-OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT, TABLE_CHOICE, CAMERA, STANDING = 0, 1, 2, 3, 4, 5, 6, 7
+OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT, TABLE_CHOICE, CAMERA = 0, 1, 2, 3, 4, 5, 6
 
 
 @dataclass(frozen=True)
@@ -29,10 +29,7 @@ class SyntheticConfig:
     rim grasps that the labeller's own rule accepts);
     ``work_area``: the side of the centred square that every object and its grasps stay inside
     (where the camera's crop looks); ``object_scale``: the range of object sizes; ``neutral_share``:
-    the chance (0-1) that an object is black, grey or pale rather than coloured; ``standing_boxes``: the
-    chance (0-1) that an object is a carton standing on its edge (Cornell's cereal and popcorn boxes),
-    seen from the side its camera leans to, grasped across its top face only (0: none, and the objects
-    of every world generated before keep their bytes)."""
+    the chance (0-1) that an object is black, grey or pale rather than coloured."""
 
     images: int = 500
     seed: int = 0
@@ -48,7 +45,6 @@ class SyntheticConfig:
     work_area: int = 300
     object_scale: tuple[float, float] = (0.7, 1.35)
     neutral_share: float = 0.15
-    standing_boxes: float = 0.0
     depth_format: str = "tiff"
     first_image_id: int = 100
     workers: int = 1
@@ -75,9 +71,8 @@ class SyntheticConfig:
             raise ValueError(f"work_area must lie in 1..{min(HEIGHT, WIDTH)}, got {self.work_area}")
         if not 0 < self.object_scale[0] <= self.object_scale[1]:
             raise ValueError(f"object_scale must be an increasing positive range, got {self.object_scale}")
-        for name in ("neutral_share", "standing_boxes"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"{name} must lie in 0..1, got {getattr(self, name)}")
+        if not 0 <= self.neutral_share <= 1:
+            raise ValueError(f"neutral_share must lie in 0..1, got {self.neutral_share}")
 
     @property
     def objects(self) -> int:

@@ -5,9 +5,7 @@ Along that direction, within the jaw's band, the fingers close on the stretch of
 the point (a ring's rim, one arm of a U) and must come down in free space just beyond it; the grasp
 is kept when that opening fits the gripper and its centre lies on the object. Negatives are
 plausible but wrong: a positive turned by 90 degrees where a finger would land on the object, that
-matches no positive under the rectangle metric. A standing box is held only across its top face
-(:func:`top_face_grasps`): the fingers come down in front of it and behind it, beside faces the camera
-sees at a slant, not on free table.
+matches no positive under the rectangle metric.
 """
 
 from __future__ import annotations
@@ -82,34 +80,6 @@ def find_grasps(
         # A turned grasp can coincide with another positive (a square box is grasped both ways).
         wrong = ~match_matrix(negatives, positives).any(axis=1)
         negatives = [n for n, keep in zip(negatives, wrong, strict=True) if keep][: config.max_negatives]
-    return positives, negatives
-
-
-def top_face_grasps(
-    top: np.ndarray, config: SyntheticConfig, rng: np.random.Generator
-) -> tuple[list[Grasp], list[Grasp]]:
-    """Positive grasps of a standing box, whose top face is the placed rectangle ``top`` (corners in
-    :func:`.objects.rectangle`'s order): across its thickness, anywhere along it that leaves the jaw
-    on the face; negatives: the same turned a quarter, closing along the face."""
-    along, across = top[1] - top[0], top[3] - top[0]
-    length, thickness = float(np.hypot(*along)), float(np.hypot(*across))
-    opening = thickness + 2 * config.finger_margin
-    if opening > config.max_opening:
-        return [], []
-    # The closing direction is ``across``; the angle is counter-clockwise on screen (y points down).
-    theta = float(np.degrees(np.arctan2(-across[1], across[0])))
-    positives: list[Grasp] = []
-    for _ in range(config.label_tries):
-        if len(positives) >= config.max_grasps:
-            break
-        jaw = rng.uniform(*config.jaw_size)
-        if jaw >= length:
-            continue
-        x, y = top[0] + along * rng.uniform(jaw / 2, length - jaw / 2) / length + across / 2
-        if any(np.hypot(x - g.x, y - g.y) < 12 for g in positives):
-            continue
-        positives.append(Grasp(float(x), float(y), theta + rng.normal(0, 2), opening, jaw))
-    negatives = [Grasp(g.x, g.y, g.theta + 90, g.w, g.h) for g in positives[: config.max_negatives]]
     return positives, negatives
 
 

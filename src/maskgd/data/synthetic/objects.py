@@ -5,21 +5,17 @@ and U shapes, rings and mugs whose centroid lies off the object or on a part too
 with a head and a shaft, alongside boxes, discs, bars and irregular polygons; and pens, thin and barely
 raised (a marker lies 1-2 cm high), which a height channel hardly shows, so that the segmenter learns to
 find an object by its colours too, as Cornell's pens and markers need. Each object has its own size and
-proportions, so a fixed-size rectangle fits only some of them. Where the configuration asks for them,
-some objects are cartons standing on an edge (:data:`STANDING_BOX`), seen at a slant as Cornell's
-camera sees its cereal and popcorn boxes: a narrow top face and the front face below it, whose height
-falls from the top's to the table's, and which a gripper holds only across the top face.
+proportions, so a fixed-size rectangle fits only some of them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from maskgd.data.synthetic.config import HEIGHT, OBJECT, POSE_SCALE, STANDING, SyntheticConfig, stream
-from maskgd.data.synthetic.drawing import COLS, ROWS, fill, hsv_colour
+from maskgd.data.synthetic.config import OBJECT, POSE_SCALE, SyntheticConfig, stream
+from maskgd.data.synthetic.drawing import COLS, ROWS, hsv_colour
 
 SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", "polygon", "pen")
 # Shapes whose grasps lie off the centroid or off the principal axis are drawn twice as often, and pens,
@@ -27,9 +23,6 @@ SHAPES = ("box", "disc", "bar", "L", "T", "U", "handle", "ring", "mug", "tool", 
 _SHAPE_WEIGHTS = np.array([1, 1, 1, 2, 1, 2, 1, 2, 2, 2, 1, 2], dtype=np.float64) / 18
 # A pen's height above the table is its diameter, in metres.
 _PEN_HEIGHT_M = (0.007, 0.016)
-# A carton on its edge: its parts are its top face, then its front face (:func:`standing_box_parts`).
-STANDING_BOX = "standing_box"
-_STANDING_HEIGHT_M = (0.1, 0.22)
 
 
 @dataclass(frozen=True)
@@ -44,8 +37,6 @@ class ObjectSpec:
     second_colour: tuple[int, int, int]
     texture: str
     height_m: float
-    top_shade: float = 1.0  # a standing box's top face against its sides, in brightness
-    front_px: float = 0.0  # how far a standing box's sides reach below its top face in the image
 
 
 def rectangle(length: float, width: float, cx: float = 0.0, cy: float = 0.0) -> np.ndarray:
@@ -132,79 +123,33 @@ def shape_parts(shape: str, rng: np.random.Generator) -> list[np.ndarray]:
     raise ValueError(f"unknown shape {shape!r}")
 
 
-def standing_box_parts(rng: np.random.Generator) -> tuple[list[np.ndarray], float]:
-    """A carton on its edge: its top face (its length by the box's thickness), and how far below it
-    in the image its sides reach (its height, foreshortened by the camera's slant), in pixels."""
-    length, thickness, front = rng.uniform(70, 125), rng.uniform(14, 30), rng.uniform(40, 80)
-    return [rectangle(length, thickness)], front
-
-
-def as_seen(obj: ObjectSpec, parts: list[np.ndarray], scale: float) -> list[np.ndarray]:
-    """The parts the camera sees of ``obj`` placed as ``parts`` at ``scale``: as they are, or for a
-    standing box, its top face and beside it its sides, the top face swept straight down the image (a
-    camera leaning over the table from its front sees the top on the far side however the box turns)."""
-    if obj.shape != STANDING_BOX:
-        return parts
-    top = parts[0]
-    sides = cv2.convexHull(np.concatenate([top, top + [0, obj.front_px * scale]]).astype(np.float32))
-    return [top, sides[:, 0].astype(np.float64)]
-
-
 def make_object(config: SyntheticConfig, object_id: int) -> ObjectSpec:
-    """Object ``object_id``: the first objects take every shape in turn, the rest draw one; with
-    ``config.standing_boxes``, an object may be a standing box instead, drawn from a stream of its own
-    so that the others keep theirs. Its size (``config.object_scale``) and proportions (squashed up
-    to 20% one way) are its own."""
+    """Object ``object_id``: the first objects take every shape in turn, the rest draw one. Its size
+    (``config.object_scale``) and proportions (squashed up to 20% one way) are its own."""
     rng = stream(config, OBJECT, object_id)
     shape = SHAPES[object_id % len(SHAPES)] if object_id < len(SHAPES) else str(rng.choice(SHAPES, p=_SHAPE_WEIGHTS))
-    if config.standing_boxes and stream(config, STANDING, object_id).random() < config.standing_boxes:
-        shape = STANDING_BOX
-    parts, front_px = standing_box_parts(rng) if shape == STANDING_BOX else (shape_parts(shape, rng), 0.0)
+    parts = shape_parts(shape, rng)
     squash = rng.uniform(0.83, 1.2)
     size = np.array([squash, 1 / squash]) * rng.uniform(*config.object_scale)
     if shape in ("mug", "ring"):  # smaller, a mug's body fits the gripper and a ring's hole closes up
         size = np.clip(size, 1.0, 1.15)
     parts = [part * size for part in parts]
-    if len(parts) == 1 and shape != STANDING_BOX:  # a standing box is held across its top face only
+    if len(parts) == 1:
         parts = [graspable(parts[0], config)]
     centroid = np.concatenate(parts).mean(axis=0)
     # Some are black, grey or pale (real objects often are: a phone, a white rack), the rest
     # coloured; all kept away from pure white, which is what the segmenter paints the background.
     neutral = rng.random() < config.neutral_share
     colour = hsv_colour(rng, (0.0, 0.12), (0.08, 0.85)) if neutral else hsv_colour(rng, (0.35, 1.0), (0.3, 0.85))
-    second_colour = hsv_colour(rng, (0.2, 1.0), (0.2, 0.8))
-    kind = str(rng.choice(["solid", "stripes", "checker", "speckle"]))
-    if shape == STANDING_BOX:
-        height_m = rng.uniform(*_STANDING_HEIGHT_M)
-    else:
-        height_m = rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)  # a phone to a mug
     return ObjectSpec(
         object_id=object_id,
         shape=shape,
         parts=tuple(part - centroid for part in parts),
         colour=colour,
-        second_colour=second_colour,
-        texture=kind,
-        height_m=float(height_m),
-        top_shade=float(rng.uniform(0.6, 1.3)) if shape == STANDING_BOX else 1.0,
-        front_px=float(front_px * np.sqrt(size.prod())),
+        second_colour=hsv_colour(rng, (0.2, 1.0), (0.2, 0.8)),
+        texture=str(rng.choice(["solid", "stripes", "checker", "speckle"])),
+        height_m=float(rng.uniform(*_PEN_HEIGHT_M) if shape == "pen" else rng.uniform(0.01, 0.08)),  # a phone to a mug
     )
-
-
-def surface_heights(obj: ObjectSpec, parts: list[np.ndarray]) -> np.ndarray | float:
-    """The height above the table (metres) of the object seen as ``parts`` (:func:`as_seen`), at
-    every pixel of the frame: its ``height_m`` all over, or for a standing box its top face's,
-    falling down its sides to the table at the far end of the sweep."""
-    if obj.shape != STANDING_BOX:
-        return obj.height_m
-    top = fill([parts[0]])
-    columns = top.any(axis=0)
-    # Below the top face's lowest pixel in each column, the sides come down towards the camera.
-    lowest = np.where(columns, HEIGHT - 1 - np.argmax(top[::-1], axis=0), 0)
-    below = np.arange(HEIGHT)[:, None] - lowest[None, :]
-    reach = np.ptp(parts[1][:, 1]) - np.ptp(parts[0][:, 1])  # how far the sides reach below the top
-    fall = np.clip(below / max(reach, 1.0), 0, 1)
-    return np.where(top, obj.height_m, obj.height_m * (1 - fall)).astype(np.float32)
 
 
 def narrowest_width(points: np.ndarray) -> float:

@@ -40,8 +40,8 @@ from maskgd.data.synthetic.config import (
     stream,
 )
 from maskgd.data.synthetic.drawing import fill, place, smooth_noise
-from maskgd.data.synthetic.labels import find_grasps, top_face_grasps
-from maskgd.data.synthetic.objects import STANDING_BOX, ObjectSpec, as_seen, make_object, surface_heights, texture
+from maskgd.data.synthetic.labels import find_grasps
+from maskgd.data.synthetic.objects import ObjectSpec, make_object, texture
 from maskgd.grasp import Grasp
 from maskgd.parallel import map_in_processes
 
@@ -73,7 +73,7 @@ def _pose(obj: ObjectSpec, config: SyntheticConfig, rng: np.random.Generator) ->
     """The object turned, a little foreshortened, and moved anywhere its grasps stay in the work area
     (None when this turn does not fit)."""
     turn, scale, tilt = rng.uniform(0, 360), rng.uniform(*POSE_SCALE), rng.uniform(-0.0012, 0.0012, 2)
-    parts = as_seen(obj, place(obj.parts, turn, np.zeros(2), scale, tilt), scale)
+    parts = place(obj.parts, turn, np.zeros(2), scale, tilt)
     points = np.concatenate(parts)
     x0, y0, x1, y1 = work_area_box(config)
     low = np.array([x0, y0]) + config.grasp_reach - points.min(axis=0)
@@ -82,16 +82,6 @@ def _pose(obj: ObjectSpec, config: SyntheticConfig, rng: np.random.Generator) ->
         return None
     centre = rng.uniform(low, high)
     return [part + centre for part in parts]
-
-
-def object_grasps(
-    obj: ObjectSpec, parts: list[np.ndarray], config: SyntheticConfig, rng: np.random.Generator
-) -> tuple[list[Grasp], list[Grasp]]:
-    """The positive and negative grasps of ``obj`` placed as ``parts``: a standing box's across its
-    top face, any other object's across stretches of it narrower than the gripper."""
-    if obj.shape == STANDING_BOX:
-        return top_face_grasps(parts[0], config, rng)
-    return find_grasps(parts, config, rng)
 
 
 def pick_table(config: SyntheticConfig, index: int) -> int:
@@ -109,7 +99,7 @@ def render_scene(config: SyntheticConfig, index: int, tables: list[Table]) -> Sc
         parts = _pose(obj, config, rng)
         if parts is None:
             continue
-        grasps, negatives = object_grasps(obj, parts, config, rng)
+        grasps, negatives = find_grasps(parts, config, rng)
         inside = [((g.corners() >= [x0, y0]) & (g.corners() <= [x1, y1])).all() for g in grasps]
         grasps = [g for g, keep in zip(grasps, inside, strict=True) if keep]
         if len(grasps) >= 2:
@@ -163,9 +153,6 @@ def _paint(
         window = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
         surface = texture(obj.texture, obj.colour, obj.second_colour, rng, window)
         surface *= (0.9 + 0.2 * smooth_noise(rng, 3))[window][..., None]
-        if obj.shape == STANDING_BOX:  # the top face catches the light otherwise than the front (never white)
-            top = fill([parts[0]])[window]
-            surface[top] = np.minimum(surface[top] * obj.top_shade, 230)
         surfaces.append((window, mask, surface))
 
     image, table_distractors = table
@@ -190,9 +177,8 @@ def _paint(
     for mask, height_m in in_view:
         shown = mask & ~objects
         heights[shown] += np.broadcast_to(height_m, heights.shape)[shown]
-    for number, (obj, parts, _) in enumerate(placed, 1):
-        own = instances == number
-        heights[own] += np.broadcast_to(surface_heights(obj, parts), heights.shape)[own]
+    for number, (obj, _, _) in enumerate(placed, 1):
+        heights[instances == number] += obj.height_m
     return rgb, heights, instances
 
 
@@ -239,8 +225,7 @@ def render_multi_object_scene(
     for object_id in object_ids:
         obj = make_object(config, object_id)
         for _attempt in range(40):
-            turn, centre, scale = rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(*POSE_SCALE)
-            parts = as_seen(obj, place(obj.parts, turn, centre, scale), scale)
+            parts = place(obj.parts, rng.uniform(0, 360), rng.uniform([x0, y0], [x1, y1]), rng.uniform(*POSE_SCALE))
             mask = fill(parts)
             if not (mask & ~region).any() and not (mask & occupied).any():
                 occupied |= mask
@@ -249,7 +234,7 @@ def render_multi_object_scene(
     kept = []
     for obj, parts, mask in placed:
         others = occupied & ~mask
-        grasps = [g for g in object_grasps(obj, parts, config, rng)[0] if not (fill([g.corners()]) & others).any()]
+        grasps = [g for g in find_grasps(parts, config, rng)[0] if not (fill([g.corners()]) & others).any()]
         if grasps:
             kept.append((obj, parts, grasps))
     background_id = pick_table(config, index)
@@ -403,11 +388,6 @@ def _render_in_workers(render_chunk: Callable, out_dir: Path, config: SyntheticC
     return sorted(row for chunk in map_in_processes(render_chunk, chunks, workers) for row in chunk)
 
 
-# Fields of SyntheticConfig added after worlds had been generated, with their defaults: a world's
-# summary names one only where it is set, so that every world generated before keeps its bytes.
-_ADDED_LATER = {"standing_boxes": 0.0}
-
-
 def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | None = None) -> dict:
     """Write the dataset under ``out_dir`` (which must not hold an earlier one) and return counts.
 
@@ -436,11 +416,7 @@ def generate(out_dir: Path, config: SyntheticConfig, indices: Sequence[int] | No
         "objects": len({row[1] for row in rows}),
         "positive_rectangles": sum(row[3] for row in rows),
         "negative_rectangles": sum(row[4] for row in rows),
-        "config": {
-            key: value
-            for key, value in asdict(config).items()
-            if key != "workers" and not (key in _ADDED_LATER and value == _ADDED_LATER[key])
-        },
+        "config": {key: value for key, value in asdict(config).items() if key != "workers"},
         "families": {f"{row[0]:04d}": config.tables[row[2]][0] for row in rows},
     }
     (out_dir / "synthetic.json").write_text(json.dumps(summary, indent=2) + "\n")
