@@ -6,7 +6,8 @@ LightningModule) with ``-S`` overrides of ``train_segmenter``; prints its mask I
 views (and without their depth, for one trained on blank heights too: ``-S model.height_dropout=0.3``).
 ``grasp``: Mask-GD's detector trained as the train_grasp stage trains it (on views whitened
 with their labelled masks, Lightning's validation on the segmenter's), with ``-S`` overrides of
-``train_grasp`` (``model.sampled_rois=32`` for a model field); prints its top-1 accuracy on the
+``train_grasp`` (``model.sampled_rois=32`` for a model field, ``trainable.maskgd=heads`` for the
+backbone frozen throughout); prints its top-1 accuracy on the
 validation views whitened with their true masks, per shape too; ``--variant whole_image`` trains and
 scores the whole-image detector instead, on the views as they are. ``--with-test`` adds what a choice
 must not read (the project's reported figures): the test views (the segmenter's per table family), the
@@ -69,7 +70,7 @@ from maskgd.masks import mean_mask_iou
 from maskgd.metrics import image_successes
 from maskgd.segment import reads_height, reads_without_depth
 from maskgd.training.grasping import MONITOR as GRASP_MONITOR
-from maskgd.training.grasping import GraspDataModule, GraspLitModule, variant_whitening
+from maskgd.training.grasping import GraspDataModule, GraspLitModule, training_epochs, variant_whitening
 from maskgd.training.run import KEEP, FreezeFirstEpochs, TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import MONITOR as SEGMENTER_MONITOR
 from maskgd.training.segmentation import SegmentationDataModule, SegmenterLitModule
@@ -273,10 +274,14 @@ def grasp_figures(
         appearance=appearance, seed=stage["seed"],
     )  # fmt: skip
     module = GraspLitModule.from_settings(stage, asdict(read_view_config(prepared)))
-    freeze = FreezeFirstEpochs("model.backbone", stage["freeze_epochs"])
+    # What trains, as the stage decides for a training from scratch (``none`` needs a parent: refused);
+    # a clone older than the setting trains all of it.
+    trainable = stage.get("trainable", {}).get(variant, "all")
+    epochs, frozen = training_epochs(trainable, stage["max_epochs"], stage["freeze_epochs"], fine_tuning=False)
+    freeze = FreezeFirstEpochs("model.backbone", frozen)
     module, figures = trained(
-        module, data, params, stage, keep, scratch, monitor=GRASP_MONITOR, callbacks=(freeze,),
-        val_check_interval=stage["val_check_interval"],
+        module, data, params, stage | {"max_epochs": epochs}, keep, scratch, monitor=GRASP_MONITOR,
+        callbacks=(freeze,), val_check_interval=stage["val_check_interval"],
     )  # fmt: skip
     detector = module.model
     methods = Methods(bins, **{ROWS[views_row][0]: detector})
