@@ -80,7 +80,7 @@ split:
 
 augment:
   size: 160             # side in pixels of the square view the dataset's crop is resized to
-  input: rgb            # rgb, or rgd (blue replaced by depth)
+  input: rgb            # rgb, or rgd (blue replaced by depth; measured, not taken: docs/benchmarks.md)
   copies: 3             # views per training image: the plain one and copies - 1 augmented
   seed: 0
   use_flagged: false    # train on masks the labeller flagged as doubtful
