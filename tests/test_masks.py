@@ -11,7 +11,7 @@ from maskgd.data.labelme import read_labelme_mask
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
 from maskgd.grasp import Grasp
 from maskgd.labeller import LabellerConfig, label_dataset, label_mask, label_quality
-from maskgd.masks import central_object_mask, mask_iou, target_mask
+from maskgd.masks import central_object_mask, mask_iou, table_coloured, target_mask
 
 
 def test_labeller_on_synthetic_scenes(synthetic_root):
@@ -132,3 +132,24 @@ def test_a_colour_cameras_object_is_found_by_colour_in_the_middle_of_its_view(sy
     inner[band:-band, band:-band] = True
     assert not any((mask & ~inner).any() for mask in masks)
     np.testing.assert_array_equal(central_object_mask(views[0].image), masks[0])
+
+
+def test_the_tables_colours_start_as_table_inside_the_central_square():
+    """A table of two colours (stripes) under a red box: the stripes inside the square are the band's
+    colours, so they start as table and the box alone is found; with no colour of its own in the square,
+    the square as a whole is GrabCut's probable object, as before the seeding."""
+    rng = np.random.default_rng(0)
+    image = np.zeros((160, 160, 3), dtype=np.uint8)
+    image[:, :] = (200, 190, 170)
+    image[::8] = image[1::8] = image[2::8] = (90, 60, 40)  # dark stripes across the whole view
+    image = np.clip(image + rng.normal(0, 4, image.shape), 0, 255).astype(np.uint8)
+    box = np.zeros((160, 160), dtype=bool)
+    box[60:100, 50:110] = True
+    image[box] = (200, 30, 30)
+    band = np.ones((160, 160), dtype=bool)
+    band[16:-16, 16:-16] = False
+    table = table_coloured(image, band)
+    assert not table[box].any() and table[~box].mean() > 0.9
+    assert mask_iou(target_mask(central_object_mask(image)), box) > 0.9
+    plain = np.full((160, 160, 3), 200, dtype=np.uint8)
+    assert table_coloured(plain, band).all()
