@@ -11,7 +11,7 @@ from maskgd.data.labelme import read_labelme_mask
 from maskgd.data.synthetic import SHAPES, SyntheticConfig, make_tables, render_scene
 from maskgd.grasp import Grasp
 from maskgd.labeller import LabellerConfig, label_dataset, label_mask, label_quality
-from maskgd.masks import central_object_mask, mask_iou, table_coloured, target_mask
+from maskgd.masks import central_object_mask, central_square, mask_iou, table_colour_distance, target_mask
 
 
 def test_labeller_on_synthetic_scenes(synthetic_root):
@@ -146,10 +146,11 @@ def test_the_tables_colours_start_as_table_inside_the_central_square():
     box = np.zeros((160, 160), dtype=bool)
     box[60:100, 50:110] = True
     image[box] = (200, 30, 30)
-    band = np.ones((160, 160), dtype=bool)
-    band[16:-16, 16:-16] = False
-    table = table_coloured(image, band)
+    band = ~central_square((160, 160))
+    distance, reach = table_colour_distance(image, band)
+    table = distance <= reach
     assert not table[box].any() and table[~box].mean() > 0.9
     assert mask_iou(target_mask(central_object_mask(image)), box) > 0.9
     plain = np.full((160, 160, 3), 200, dtype=np.uint8)
-    assert table_coloured(plain, band).all()
+    distance, reach = table_colour_distance(plain, band)
+    assert (distance <= reach).all()

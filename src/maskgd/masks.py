@@ -85,41 +85,50 @@ def grabcut(rgb: np.ndarray, labels: np.ndarray, region: np.ndarray, iterations:
     return mask
 
 
-def central_object_mask(image: np.ndarray, margin: float = 0.1, work_size: int = 96) -> np.ndarray:
-    """The object in the middle of a view, by colour alone: GrabCut started from the view's central
-    square, a band of ``margin`` of its side all round taken as table, run on the view scaled to
-    ``work_size`` (a quarter of the time at full size, for as good a grasp). Inside the square only the
-    pixels whose colour the band does not explain start as probable object (:func:`table_coloured`),
-    the rest as probable table, so that GrabCut's object model does not begin with the table's colours
-    (the square as a whole where the band explains every pixel). What a colour camera's view gets in
-    place of a segmenter that reads height: the views frame the work area with the objects in its
-    middle, as the training views, Cornell's and Jacquard's frames do (a distractor inside the square
-    is found too; the largest object is the target)."""
-    height, width = image.shape[:2]
+def central_square(shape: tuple[int, int], margin: float = 0.1) -> np.ndarray:
+    """The middle of a view of ``shape``: all but a band of ``margin`` of its shorter side all round,
+    the band taken as table (the views frame the work area with its objects in the middle)."""
+    height, width = shape
     band = round(margin * min(height, width))
     square = np.zeros((height, width), dtype=bool)
     square[band : height - band, band : width - band] = True
-    labels = np.full((height, width), cv2.GC_BGD, dtype=np.uint8)
+    return square
+
+
+def central_object_mask(image: np.ndarray, margin: float = 0.1, work_size: int = 96) -> np.ndarray:
+    """The object in the middle of a view, by colour alone: GrabCut started from the view's
+    :func:`central_square`, the band around it taken as table, run on the view scaled to ``work_size``
+    (a quarter of the time at full size, for as good a grasp). Inside the square only the pixels whose
+    colour the band does not explain start as probable object (:func:`table_colour_distance`), the rest
+    as probable table, so that GrabCut's object model does not begin with the table's colours (the
+    square as a whole where the band explains every pixel). What a colour camera's view gets in place
+    of a segmenter that reads height: the views frame the work area with the objects in its middle, as
+    the training views, Cornell's and Jacquard's frames do (a distractor inside the square is found
+    too; the largest object is the target)."""
+    square = central_square(image.shape[:2], margin)
+    labels = np.full(square.shape, cv2.GC_BGD, dtype=np.uint8)
     labels[square] = cv2.GC_PR_FGD
-    table = table_coloured(image, ~square)
+    distance, reach = table_colour_distance(image, ~square)
+    table = distance <= reach
     if (square & ~table).any():
         labels[square & table] = cv2.GC_PR_BGD
-    return grabcut(image, labels, np.ones((height, width), dtype=bool), CENTRAL_GRABCUT_ITERATIONS, work_size)
+    return grabcut(image, labels, np.ones(square.shape, dtype=bool), CENTRAL_GRABCUT_ITERATIONS, work_size)
 
 
-# The table band's colours as k-means centres in Lab, and the share of the band's own pixels a colour
-# within reach of them must cover to count as table (measured on the other world: docs/benchmarks.md).
+# The table's colours as k-means centres in Lab, and the share of the table's own pixels that a colour
+# within their reach must cover (measured on the other world: docs/benchmarks.md).
 TABLE_COLOURS = 8
 TABLE_SHARE = 0.95
 
 
-def table_coloured(image: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """The pixels of ``image`` whose colour the ``table`` pixels explain: no farther in Lab from the
-    nearest of :data:`TABLE_COLOURS` k-means centres of the table's colours than :data:`TABLE_SHARE`
-    of the table's own pixels are (the centres seeded, so the answer depends on the image alone)."""
+def table_colour_distance(image: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, float]:
+    """How far each pixel's colour is from the ``table`` pixels' colours: its Lab distance from the
+    nearest of :data:`TABLE_COLOURS` k-means centres of them (seeded, so the answer depends on the image
+    alone), and the reach of the table's own colours, the distance within which :data:`TABLE_SHARE` of
+    its pixels lie: a pixel no farther is explained by the table."""
     lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB).astype(np.float32)
     cv2.setRNGSeed(GRABCUT_SEED)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5)
     _, _, centres = cv2.kmeans(lab[table], TABLE_COLOURS, None, criteria, 3, cv2.KMEANS_PP_CENTERS)
     distance = np.linalg.norm(lab[:, :, None, :] - centres[None, None], axis=-1).min(axis=-1)
-    return distance <= np.quantile(distance[table], TABLE_SHARE)
+    return distance, float(np.quantile(distance[table], TABLE_SHARE))
