@@ -114,9 +114,11 @@ train_segmenter:
     pretrained: none        # none, imagenet (torchvision's cache), or a path to a state dict
     input_size: 96          # pixels: run at this size and up-sample the mask (null: the view's size)
     # rgbh: RGB and the height above the table surface, from depth (objects stand on the table, whatever
-    # it looks like); rgb: colours only, for cameras without depth.
-    inputs: rgbh
-    # rgbh: the share of training views (0-1) that read a blank height channel, drawn anew each epoch,
+    # it looks like); rgbht: and the table channel, how far each colour is from the view's outer band's
+    # (what depth loses of thin and dark objects still differs in colour; chosen on the other world and
+    # the Cornell validation frames, docs/benchmarks.md); rgb: colours only, for cameras without depth.
+    inputs: rgbht
+    # rgbh, rgbht: the share of training views (0-1) that read a blank height channel, drawn anew each epoch,
     # so that the segmenter also learns a colour camera's views (given no depth, it is given a blank
     # one). 0.3 was measured on validation data and not taken: it cost the views with depth more than
     # it gave those without (docs/benchmarks.md).

@@ -11,7 +11,7 @@ from maskgd.augment import AppearanceConfig
 from maskgd.masks import central_object_mask, whiten
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.models.weights import WeightsError
-from maskgd.segment import height_channel, predict_masks, segmenter_input
+from maskgd.segment import height_channel, predict_masks, segmenter_input, table_channel
 from maskgd.tracking import SEGMENTER, register_pytorch_model, use_store
 from maskgd.training.run import START, TrainerConfig, fit, make_logger
 from maskgd.training.segmentation import MaskDataset, SegmentationDataModule, SegmenterLitModule
@@ -88,6 +88,42 @@ def test_a_height_reading_segmenter_takes_four_channels_and_imagenet_weights_for
     assert segmenter_input(model, image, np.full((32, 32), 0.7, np.float32)).shape == (4, 32, 32)
     with pytest.raises(ValueError, match="needs the depth image"):
         segmenter_input(model, image, None)
+
+
+def test_the_table_channel_is_the_colours_distance_from_the_views_own_table():
+    """Whatever the table's colour, its band reads near 0 and an object of another colour 1; a
+    grey table and a green one give the same channel for the same object."""
+    channels = []
+    for table in ((200, 200, 200), (40, 140, 60)):
+        image = np.zeros((160, 160, 3), np.uint8)
+        image[:] = table
+        image = np.clip(image + np.random.default_rng(0).normal(0, 3, image.shape), 0, 255).astype(np.uint8)
+        image[60:100, 50:110] = (200, 30, 30)
+        channel = table_channel(image)
+        assert channel.dtype == np.float32 and channel.shape == (160, 160)
+        assert channel[:16].mean() < 0.1 and channel[60:100, 50:110].min() == 1.0
+        channels.append(channel)
+    assert np.abs(channels[0][60:100, 50:110] - channels[1][60:100, 50:110]).max() == 0.0
+
+
+def test_a_segmenter_reading_the_table_channel_takes_five_channels(prepared_root):
+    model = Segmenter(SegmenterConfig(**TINY, inputs="rgbht")).eval()
+    with torch.no_grad():
+        assert model(torch.rand(2, 5, 64, 64)).shape == (2, 1, 64, 64)
+    image = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
+    depth = np.full((32, 32), 0.7, np.float32)
+    channels = segmenter_input(model, image, depth)
+    assert channels.shape == (5, 32, 32)
+    np.testing.assert_array_equal(channels[4].numpy(), table_channel(image))
+    with pytest.raises(ValueError, match="needs the depth image"):
+        segmenter_input(model, image, None)
+    dataset, plain = (
+        MaskDataset(prepared_root / "train", inputs="rgbht"),
+        MaskDataset(prepared_root / "train", inputs="rgbh"),
+    )
+    (five, mask), (four, same_mask) = dataset[0], plain[0]
+    assert five.shape[0] == 5 and torch.equal(five[:4], four) and torch.equal(mask, same_mask)
+    assert all(m.shape == (32, 32) for m in predict_masks(model, [image] * 3, [depth] * 3))
 
 
 def test_colour_only_masks_come_from_a_colour_reading_segmenter_or_else_from_grabcut():

@@ -10,7 +10,7 @@ import torch
 
 from maskgd.data.images import write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
-from maskgd.masks import central_object_mask, mask_iou, target_mask, whiten
+from maskgd.masks import central_object_mask, central_square, mask_iou, table_colour_distance, target_mask, whiten
 from maskgd.models import to_tensor
 from maskgd.models.segmenter import Segmenter
 from maskgd.table import table_height
@@ -25,9 +25,30 @@ def height_channel(depth: np.ndarray) -> np.ndarray:
     return np.clip(table_height(depth) / HEIGHT_SCALE_M, -1.0, 1.0).astype(np.float32)
 
 
+# The table channel's 1.0: a colour this many times farther from the table's colours than their own reach.
+TABLE_CONTRAST_CAP = 8.0
+# Lab units below which the table's reach is not taken smaller (a flat, noiseless table has none).
+MIN_TABLE_REACH = 1.0
+
+
+def table_channel(image: np.ndarray) -> np.ndarray:
+    """How far each pixel's colour is from the table's, the table being the view's outer band
+    (:func:`maskgd.masks.table_colour_distance`), in units of the table's own reach and scaled so that
+    :data:`TABLE_CONTRAST_CAP` of them is 1.0 (float32, 0-1): relative to the view's own table, so that
+    it does not depend on what the table looks like."""
+    distance, reach = table_colour_distance(image, ~central_square(image.shape[:2]))
+    contrast = np.clip(distance / max(reach, MIN_TABLE_REACH), 0.0, TABLE_CONTRAST_CAP) / TABLE_CONTRAST_CAP
+    return contrast.astype(np.float32)
+
+
+def segmenter_inputs(model: torch.nn.Module) -> str:
+    """What ``model`` reads: ``rgb``, ``rgbh`` or ``rgbht`` (a segmenter without a config reads RGB)."""
+    return getattr(getattr(model, "config", None), "inputs", "rgb")
+
+
 def reads_height(model: torch.nn.Module) -> bool:
-    """Whether ``model`` takes the height channel (a segmenter without a config reads RGB)."""
-    return getattr(getattr(model, "config", None), "inputs", "rgb") == "rgbh"
+    """Whether ``model`` takes the height channel."""
+    return segmenter_inputs(model) in ("rgbh", "rgbht")
 
 
 def reads_without_depth(model: torch.nn.Module) -> bool:
@@ -37,17 +58,23 @@ def reads_without_depth(model: torch.nn.Module) -> bool:
 
 
 def segmenter_input(model: torch.nn.Module, image: np.ndarray, depth: np.ndarray | None) -> torch.Tensor:
-    """The ``(C, H, W)`` tensor ``model`` reads for a view: its colours, and the height channel where
-    the model takes it, from the view's depth. Without depth a height-reading model is refused, unless
-    it was trained on blank height channels too (zeros: a flat table)."""
+    """The ``(C, H, W)`` tensor ``model`` reads for a view: its colours, the height channel where the
+    model takes it, from the view's depth, and the table channel where it takes that (``rgbht``).
+    Without depth a height-reading model is refused, unless it was trained on blank height channels
+    too (zeros: a flat table)."""
     colours = to_tensor(image)
     if not reads_height(model):
         return colours
     if depth is None:
         if not reads_without_depth(model):
             raise ValueError("this segmenter reads height above the table: it needs the depth image")
-        return torch.cat([colours, torch.zeros((1, *colours.shape[1:]))])
-    return torch.cat([colours, torch.from_numpy(height_channel(depth))[None]])
+        height = torch.zeros((1, *colours.shape[1:]))
+    else:
+        height = torch.from_numpy(height_channel(depth))[None]
+    channels = [colours, height]
+    if segmenter_inputs(model) == "rgbht":
+        channels.append(torch.from_numpy(table_channel(image))[None])
+    return torch.cat(channels)
 
 
 @torch.no_grad()

@@ -9,7 +9,7 @@ Per frame ``<name>`` (in any folders below the root):
 * ``<name>.json``: a LabelMe drawing of the object; its label names the object, so frames of the
   same object share it (what object-wise splits hold out). Without one, the automatic labeller
   draws the mask (``masks: auto``) and the frame is its own object;
-* ``<name>_depth.tiff``: float32 depth in metres, which the default segmenter (``inputs: rgbh``)
+* ``<name>_depth.tiff``: float32 depth in metres, which the default segmenter (``inputs: rgbht``)
   reads; leave it out only with ``train_segmenter.model.inputs: rgb``.
 
 A frame without a grasp file is skipped and recorded (an error with ``strict``); what is missing
@@ -107,6 +107,6 @@ def read_frames(root: Path, strict: bool = False) -> GraspDataset:
         dataset.notes.append(f"{unnamed} frames without a LabelMe drawing naming their object: each is its own object")
     if without_depth:
         dataset.notes.append(
-            f"{without_depth} frames without <name>_depth.tiff: the default segmenter (inputs: rgbh) needs depth"
+            f"{without_depth} frames without <name>_depth.tiff: the default segmenter (inputs: rgbht) needs depth"
         )
     return dataset

@@ -9,7 +9,10 @@ averages their losses; prediction uses the last.
 
 ``inputs``: ``rgb``, or ``rgbh`` with a fourth channel, the height above the table surface that a depth
 camera gives (:func:`maskgd.segment.height_channel`): the object stands on the table whatever the
-table looks like, which is what lets a small model find it on tables it never saw.
+table looks like, which is what lets a small model find it on tables it never saw. ``rgbht`` adds a
+fifth, how far each pixel's colour is from the table's colours in the view's outer band
+(:func:`maskgd.segment.table_channel`): what the height misses of a thin or a dark object, whose depth
+the sensor loses, still differs from the table in colour.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ ENCODERS = {"vgg11": ("A", VGG11_Weights.IMAGENET1K_V1), "vgg16": ("D", VGG16_We
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 LEVELS = 5  # encoder blocks: four down-samplings
-INPUTS = {"rgb": 3, "rgbh": 4}  # input kind: channels
+INPUTS = {"rgb": 3, "rgbh": 4, "rgbht": 5}  # input kind: channels
 
 
 @dataclass(frozen=True)
@@ -48,7 +51,7 @@ class SegmenterConfig:
     def __post_init__(self) -> None:
         if self.inputs not in INPUTS:
             raise ValueError(f"inputs must be one of {sorted(INPUTS)}, got {self.inputs!r}")
-        if not 0.0 <= self.height_dropout <= 1.0 or (self.height_dropout and self.inputs != "rgbh"):
+        if not 0.0 <= self.height_dropout <= 1.0 or (self.height_dropout and self.inputs == "rgb"):
             raise ValueError(f"height_dropout is a share (0-1) of rgbh training views, got {self.height_dropout}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
@@ -139,8 +142,8 @@ class Segmenter(nn.Module):
         self.decoder = UNetPlusPlusDecoder(self.encoder.channels, config.decoder_channels)
         heads = LEVELS - 1 if config.deep_supervision else 1
         self.heads = nn.ModuleList(nn.Conv2d(self.decoder.out_channels, 1, 1) for _ in range(heads))
-        # The height channel is already scaled (-1 to 1): only the colours get ImageNet's statistics.
-        mean, std = (*IMAGENET_MEAN, 0.0)[:channels], (*IMAGENET_STD, 1.0)[:channels]
+        # The height and table channels are already scaled: only the colours get ImageNet's statistics.
+        mean, std = (*IMAGENET_MEAN, *(0.0,) * (channels - 3)), (*IMAGENET_STD, *(1.0,) * (channels - 3))
         self.register_buffer("mean", torch.tensor(mean).view(1, channels, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(std).view(1, channels, 1, 1), persistent=False)
 

@@ -46,7 +46,7 @@ def load_weights(spec: str | None, imagenet: WeightsEnum) -> dict[str, torch.Ten
 _HINTS = {
     "box_predictor.cls_score": "another angle_bins",
     "box_predictor.bbox_pred": "another angle_bins",
-    "encoder.features.0.weight": "other inputs (rgb / rgbh)",
+    "encoder.features.0.weight": "other inputs (rgb / rgbh / rgbht)",
 }
 
 

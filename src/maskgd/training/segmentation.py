@@ -15,7 +15,7 @@ from maskgd.augment import AppearanceChanges, AppearanceConfig
 from maskgd.data.prepared import read_index, read_view
 from maskgd.models.segmenter import Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
-from maskgd.segment import height_channel
+from maskgd.segment import height_channel, table_channel
 from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
 
 
@@ -26,7 +26,9 @@ class MaskDataset(Dataset):
     (:class:`~maskgd.augment.AppearanceChanges`, its epoch set by the module). ``inputs="rgbh"`` adds
     the height channel, computed once from each view's depth; with ``height_dropout`` that share of
     the views, drawn anew each epoch, reads a blank height channel (zeros: what the segmenter is given
-    for a view without depth), so that one segmenter also serves a camera without depth.
+    for a view without depth), so that one segmenter also serves a camera without depth. ``rgbht`` adds
+    the table channel too, computed once from each view as it was prepared (a change of look moves the
+    table's colours and the object's alike).
     """
 
     def __init__(
@@ -42,11 +44,13 @@ class MaskDataset(Dataset):
         self.keys = [record.key for record in records]
         self.images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).contiguous()
         self.masks = torch.from_numpy(np.stack([v.mask for v in views]))[:, None]
-        self.heights = None
-        if inputs == "rgbh":
+        self.heights = self.tables = None
+        if inputs == "rgbht":
+            self.tables = torch.from_numpy(np.stack([table_channel(v.image) for v in views]))[:, None]
+        if inputs in ("rgbh", "rgbht"):
             missing = [record.key for record, view in zip(records, views, strict=True) if view.depth is None]
             if missing:
-                raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for rgbh input")
+                raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for {inputs} input")
             self.heights = torch.from_numpy(np.stack([height_channel(v.depth) for v in views]))[:, None]
         self.appearance = AppearanceChanges(appearance, seed)
         if not 0.0 <= height_dropout <= 1.0:
@@ -64,6 +68,8 @@ class MaskDataset(Dataset):
         if self.heights is not None:
             height = torch.zeros_like(self.heights[index]) if self._height_dropped(index) else self.heights[index]
             image = torch.cat([image, height])
+        if self.tables is not None:
+            image = torch.cat([image, self.tables[index]])
         return image, self.masks[index].float()
 
     def _height_dropped(self, index: int) -> bool:
