@@ -16,7 +16,7 @@ import cv2
 from maskgd.data.prepared import read_index, read_view
 from maskgd.evaluation import measure_latency
 from maskgd.models.detector import DetectorConfig, build_detector
-from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.models.segmenter import HEIGHT_INPUTS, Segmenter, SegmenterConfig
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
@@ -26,7 +26,7 @@ from common import REPO, context
 
 def describe(s: SegmenterConfig, d: DetectorConfig, view: int) -> str:
     """The trained models' sizes, as their checkpoints say."""
-    inputs = " reading height" if s.inputs == "rgbh" else ""
+    inputs = " reading height" if s.inputs in HEIGHT_INPUTS else ""
     return (
         f"{view} px view, {s.encoder.upper()}x{s.width:g} U-Net++ @{s.input_size or view}{inputs}, "
         f"ResNet-{d.depth}x{d.width:g} @{d.image_size}"

@@ -24,6 +24,7 @@ import yaml
 from torch.utils.data import DataLoader
 
 from maskgd.grasp import Grasp, as_array, to_detection_targets
+from maskgd.models.segmenter import INPUTS
 from maskgd.training.grasping import GraspLitModule, collate
 from maskgd.training.run import TrainerConfig, native_bf16
 from maskgd.training.segmentation import SegmenterLitModule
@@ -56,7 +57,7 @@ def step_ms(module: L.LightningModule, loader: DataLoader, precision: str, steps
 
 def segmenter_views(params: dict, count: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
     stage = params["train_segmenter"]
-    channels = 4 if stage["model"].get("inputs") == "rgbh" else 3
+    channels = INPUTS[stage["model"].get("inputs", "rgb")]
     size = params["augment"]["size"]
     generator = torch.Generator().manual_seed(0)
     masks = torch.zeros(count, 1, size, size)

@@ -12,7 +12,7 @@ from maskgd.data.images import write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
 from maskgd.masks import central_object_mask, central_square, mask_iou, table_colour_distance, target_mask, whiten
 from maskgd.models import to_tensor
-from maskgd.models.segmenter import Segmenter
+from maskgd.models.segmenter import HEIGHT_INPUTS, Segmenter
 from maskgd.table import table_height
 
 # Height above the table that the height channel's 1.0 stands for (taller is clipped).
@@ -48,7 +48,7 @@ def segmenter_inputs(model: torch.nn.Module) -> str:
 
 def reads_height(model: torch.nn.Module) -> bool:
     """Whether ``model`` takes the height channel."""
-    return segmenter_inputs(model) in ("rgbh", "rgbht")
+    return segmenter_inputs(model) in HEIGHT_INPUTS
 
 
 def reads_without_depth(model: torch.nn.Module) -> bool:

@@ -32,6 +32,7 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 LEVELS = 5  # encoder blocks: four down-samplings
 INPUTS = {"rgb": 3, "rgbh": 4, "rgbht": 5}  # input kind: channels
+HEIGHT_INPUTS = ("rgbh", "rgbht")  # the kinds that read the height channel
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class SegmenterConfig:
     def __post_init__(self) -> None:
         if self.inputs not in INPUTS:
             raise ValueError(f"inputs must be one of {sorted(INPUTS)}, got {self.inputs!r}")
-        if not 0.0 <= self.height_dropout <= 1.0 or (self.height_dropout and self.inputs == "rgb"):
+        if not 0.0 <= self.height_dropout <= 1.0 or (self.height_dropout and self.inputs not in HEIGHT_INPUTS):
             raise ValueError(f"height_dropout is a share (0-1) of rgbh training views, got {self.height_dropout}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")

@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from maskgd.augment import AppearanceChanges, AppearanceConfig
 from maskgd.data.prepared import read_index, read_view
-from maskgd.models.segmenter import Segmenter, SegmenterConfig
+from maskgd.models.segmenter import HEIGHT_INPUTS, Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
 from maskgd.segment import height_channel, table_channel
 from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
@@ -47,7 +47,7 @@ class MaskDataset(Dataset):
         self.heights = self.tables = None
         if inputs == "rgbht":
             self.tables = torch.from_numpy(np.stack([table_channel(v.image) for v in views]))[:, None]
-        if inputs in ("rgbh", "rgbht"):
+        if inputs in HEIGHT_INPUTS:
             missing = [record.key for record, view in zip(records, views, strict=True) if view.depth is None]
             if missing:
                 raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for {inputs} input")
