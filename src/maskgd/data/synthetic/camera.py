@@ -25,15 +25,6 @@ def cast_shadow(scene: np.ndarray, objects: np.ndarray, rng: np.random.Generator
     scene *= 1 - rng.uniform(0.15, 0.35) * shadow[..., None]
 
 
-def contact_shadow(scene: np.ndarray, objects: np.ndarray, rng: np.random.Generator) -> None:
-    """Darken ``scene`` (float32 RGB, in place) round the objects in every direction, most at their
-    edges: the objects' mask blurred, outside them."""
-    spread, strength = rng.uniform(4, 16), rng.uniform(0.1, 0.3)
-    shade = cv2.GaussianBlur(objects.astype(np.float32), (0, 0), spread)
-    shade = np.minimum(2 * shade, 1) * ~objects  # an edge's blur is a half: full shade there
-    scene *= 1 - strength * shade[..., None]
-
-
 def expose(scene: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """The camera's image of ``scene`` (float32 RGB): uneven light (a ramp and a soft spot), a
     colour cast, exposure, sensor noise and lens blur, as uint8."""

@@ -15,7 +15,7 @@ BACKGROUND_FAMILIES = ("plain", "wood", "fabric", "tiles", "clutter", "photo", "
 POSE_SCALE = (0.9, 1.1)
 
 # Random streams: one per purpose, so that changing one never shifts another.
-OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT, TABLE_CHOICE, CAMERA, SHADE = 0, 1, 2, 3, 4, 5, 6, 7
+OBJECT, SCENE, BACKGROUND, LIGHTING, MULTI_OBJECT, TABLE_CHOICE, CAMERA = 0, 1, 2, 3, 4, 5, 6
 
 
 @dataclass(frozen=True)
@@ -29,9 +29,7 @@ class SyntheticConfig:
     rim grasps that the labeller's own rule accepts);
     ``work_area``: the side of the centred square that every object and its grasps stay inside
     (where the camera's crop looks); ``object_scale``: the range of object sizes; ``neutral_share``:
-    the chance (0-1) that an object is black, grey or pale rather than coloured; ``contact_shadows``: the
-    chance (0-1) that the table darkens softly round every object, in all directions (the shade of light
-    blocked near an object, which a single cast shadow does not give)."""
+    the chance (0-1) that an object is black, grey or pale rather than coloured."""
 
     images: int = 500
     seed: int = 0
@@ -47,7 +45,6 @@ class SyntheticConfig:
     work_area: int = 300
     object_scale: tuple[float, float] = (0.7, 1.35)
     neutral_share: float = 0.15
-    contact_shadows: float = 0.0
     depth_format: str = "tiff"
     first_image_id: int = 100
     workers: int = 1
@@ -76,8 +73,6 @@ class SyntheticConfig:
             raise ValueError(f"object_scale must be an increasing positive range, got {self.object_scale}")
         if not 0 <= self.neutral_share <= 1:
             raise ValueError(f"neutral_share must lie in 0..1, got {self.neutral_share}")
-        if not 0 <= self.contact_shadows <= 1:
-            raise ValueError(f"contact_shadows must lie in 0..1, got {self.contact_shadows}")
 
     @property
     def objects(self) -> int:

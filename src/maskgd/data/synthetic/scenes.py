@@ -27,14 +27,13 @@ import numpy as np
 from maskgd.data.cornell import image_folder, write_point_cloud, write_rectangles
 from maskgd.data.images import write_depth, write_mask, write_rgb
 from maskgd.data.synthetic.backgrounds import Table, make_tables, place_distractors
-from maskgd.data.synthetic.camera import cast_shadow, contact_shadow, expose, sense_depth
+from maskgd.data.synthetic.camera import cast_shadow, expose, sense_depth
 from maskgd.data.synthetic.config import (
     CAMERA,
     HEIGHT,
     MULTI_OBJECT,
     POSE_SCALE,
     SCENE,
-    SHADE,
     TABLE_CHOICE,
     WIDTH,
     SyntheticConfig,
@@ -109,8 +108,7 @@ def render_scene(config: SyntheticConfig, index: int, tables: list[Table]) -> Sc
         raise RuntimeError(f"scene {index}: no pose of object {obj.object_id} ({obj.shape}) gave two grasps")
     background_id = pick_table(config, index)
     camera = stream(config, CAMERA, index)
-    contact = stream(config, SHADE, index)
-    rgb, heights, instances = _paint(config, camera, contact, [(obj, parts, grasps)], tables[background_id], rng)
+    rgb, heights, instances = _paint(config, camera, [(obj, parts, grasps)], tables[background_id], rng)
     return Scene(
         image_id=config.first_image_id + index,
         object_id=obj.object_id,
@@ -138,7 +136,6 @@ def _dark(objects: list[ObjectSpec], instances: np.ndarray) -> np.ndarray:
 def _paint(
     config: SyntheticConfig,
     camera: np.random.Generator,
-    contact: np.random.Generator,
     placed: list[tuple[ObjectSpec, list[np.ndarray], list[Grasp]]],
     table: Table,
     rng: np.random.Generator,
@@ -146,8 +143,7 @@ def _paint(
     """RGB, heights above the table (metres) and instance labels (1, 2, ... in ``placed`` order) of
     objects on a table. The objects' surfaces draw from the scene's stream ``rng``; the table's tint,
     the distractors and the light from ``camera`` (then the depth sensor, from the same stream), so
-    none depends on the table family; the shade round the objects from ``contact``, so that turning it on
-    changes no other draw."""
+    none depends on the table family."""
     instances = np.zeros((HEIGHT, WIDTH), dtype=np.uint8)
     surfaces = []
     for number, (obj, parts, _) in enumerate(placed, 1):
@@ -168,8 +164,6 @@ def _paint(
         scene = scene * 0.3 + 0.7 * shade * tint
     objects = instances > 0
     cast_shadow(scene, objects, camera)
-    if contact.random() < config.contact_shadows:
-        contact_shadow(scene, objects, contact)
     keep_clear = objects | fill([g.corners() for _, _, grasps in placed for g in grasps])
     keep_clear = cv2.dilate(keep_clear.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
     in_view = place_distractors(scene, keep_clear, camera, _CROP_VIEW)
@@ -244,8 +238,8 @@ def render_multi_object_scene(
         if grasps:
             kept.append((obj, parts, grasps))
     background_id = pick_table(config, index)
-    camera, contact = stream(config, MULTI_OBJECT, index, 2), stream(config, MULTI_OBJECT, index, 3)
-    rgb, heights, instances = _paint(config, camera, contact, kept, tables[background_id], rng)
+    camera = stream(config, MULTI_OBJECT, index, 2)
+    rgb, heights, instances = _paint(config, camera, kept, tables[background_id], rng)
     depth = sense_depth(heights, camera, _dark([obj for obj, _, _ in kept], instances))
     objects = [PlacedObject(o.object_id, number, g) for number, (o, _, g) in enumerate(kept, 1)]
     family = config.tables[background_id][0]
