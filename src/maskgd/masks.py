@@ -132,10 +132,6 @@ def table_colour_distance(image: np.ndarray, table: np.ndarray) -> tuple[np.ndar
     _, _, centres = cv2.kmeans(lab[table], TABLE_COLOURS, None, criteria, 3, cv2.KMEANS_PP_CENTERS)
     # One centre at a time, the square root of the nearest only: a quarter of the time of broadcasting
     # every centre at once, for the same bits.
-    nearest = None
-    for centre in centres:
-        offset = lab - centre
-        squared = np.einsum("ijk,ijk->ij", offset, offset)
-        nearest = squared if nearest is None else np.minimum(nearest, squared, out=nearest)
-    distance = np.sqrt(nearest)
+    offsets = (lab - centre for centre in centres)
+    distance = np.sqrt(np.minimum.reduce([np.einsum("ijk,ijk->ij", offset, offset) for offset in offsets]))
     return distance, float(np.quantile(distance[table], TABLE_SHARE))
