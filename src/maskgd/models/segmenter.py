@@ -53,7 +53,10 @@ class SegmenterConfig:
         if self.inputs not in INPUTS:
             raise ValueError(f"inputs must be one of {sorted(INPUTS)}, got {self.inputs!r}")
         if not 0.0 <= self.height_dropout <= 1.0 or (self.height_dropout and self.inputs not in HEIGHT_INPUTS):
-            raise ValueError(f"height_dropout is a share (0-1) of rgbh training views, got {self.height_dropout}")
+            raise ValueError(
+                f"height_dropout is a share (0-1) of a height-reading segmenter's training views "
+                f"(inputs {' or '.join(HEIGHT_INPUTS)}), got {self.height_dropout} with inputs {self.inputs!r}"
+            )
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
         if len(self.decoder_channels) != LEVELS - 1:

@@ -45,13 +45,13 @@ class MaskDataset(Dataset):
         self.images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).contiguous()
         self.masks = torch.from_numpy(np.stack([v.mask for v in views]))[:, None]
         self.heights = self.tables = None
-        if inputs == "rgbht":
-            self.tables = torch.from_numpy(np.stack([table_channel(v.image) for v in views]))[:, None]
         if inputs in HEIGHT_INPUTS:
             missing = [record.key for record, view in zip(records, views, strict=True) if view.depth is None]
             if missing:
                 raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for {inputs} input")
             self.heights = torch.from_numpy(np.stack([height_channel(v.depth) for v in views]))[:, None]
+        if inputs == "rgbht":
+            self.tables = torch.from_numpy(np.stack([table_channel(v.image) for v in views]))[:, None]
         self.appearance = AppearanceChanges(appearance, seed)
         if not 0.0 <= height_dropout <= 1.0:
             raise ValueError(f"height_dropout is a share of the views, 0-1: got {height_dropout}")
