@@ -12,7 +12,7 @@ from maskgd.data.images import write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
 from maskgd.masks import central_object_mask, central_square, mask_iou, table_colour_distance, target_mask, whiten
 from maskgd.models import to_tensor
-from maskgd.models.segmenter import HEIGHT_INPUTS, Segmenter
+from maskgd.models.segmenter import HEIGHT_INPUTS, TABLE_INPUTS, Segmenter
 from maskgd.table import table_height
 
 # Height above the table that the height channel's 1.0 stands for (taller is clipped).
@@ -72,7 +72,7 @@ def segmenter_input(model: torch.nn.Module, image: np.ndarray, depth: np.ndarray
     else:
         height = torch.from_numpy(height_channel(depth))[None]
     channels = [colours, height]
-    if segmenter_inputs(model) == "rgbht":
+    if segmenter_inputs(model) in TABLE_INPUTS:
         channels.append(torch.from_numpy(table_channel(image))[None])
     return torch.cat(channels)
 

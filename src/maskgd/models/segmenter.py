@@ -33,6 +33,7 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 LEVELS = 5  # encoder blocks: four down-samplings
 INPUTS = {"rgb": 3, "rgbh": 4, "rgbht": 5}  # input kind: channels
 HEIGHT_INPUTS = ("rgbh", "rgbht")  # the kinds that read the height channel
+TABLE_INPUTS = ("rgbht",)  # the kinds that read the table channel too
 
 
 @dataclass(frozen=True)

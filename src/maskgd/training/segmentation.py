@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from maskgd.augment import AppearanceChanges, AppearanceConfig
 from maskgd.data.prepared import read_index, read_view
-from maskgd.models.segmenter import HEIGHT_INPUTS, Segmenter, SegmenterConfig
+from maskgd.models.segmenter import HEIGHT_INPUTS, TABLE_INPUTS, Segmenter, SegmenterConfig
 from maskgd.overlays import mask_overlay
 from maskgd.segment import height_channel, table_channel
 from maskgd.training.run import adamw, log_epoch_overlay, set_appearance_epoch, to_uint8_image
@@ -50,7 +50,7 @@ class MaskDataset(Dataset):
             if missing:
                 raise ValueError(f"{part_dir}: views without depth ({', '.join(missing[:3])}, ...) for {inputs} input")
             self.heights = torch.from_numpy(np.stack([height_channel(v.depth) for v in views]))[:, None]
-        if inputs == "rgbht":
+        if inputs in TABLE_INPUTS:
             self.tables = torch.from_numpy(np.stack([table_channel(v.image) for v in views]))[:, None]
         self.appearance = AppearanceChanges(appearance, seed)
         if not 0.0 <= height_dropout <= 1.0:
