@@ -24,7 +24,10 @@ detector on the views whitened by its masks), view by view for ``compare_knobs.p
 ``evaluate.real_frames`` with a grouping file (the frames kept apart from the reported ones), whitened
 by the project's segmenter, each frame's hit listed so that two runs can be paired, the heuristic on
 the same masks beside it; for ``segmenter``, Mask-GD there with the project's detector on the new
-segmenter's masks (and without depth, where it reads views without depth). Both fit as the stage fits
+segmenter's masks (and without depth, where it reads views without depth). ``--crops 240 448`` frames
+the world's views (re-made from its frames, the generator's masks their true masks) and those validation
+frames at these crops too (``world@240``, ``<set>@240``): the objects larger or smaller in the view than
+the models learned them, as another camera would show them. Both fit as the stage fits
 (the same Trainer, checkpoints and float32 validation; a default run's model again, to the bit), log
 nothing to MLflow and score the weights the stage keeps (its ``keep``: the last epoch or the best on
 validation) in float32; ``--checkpoint best`` or ``last`` scores the other.
@@ -33,6 +36,8 @@ validation) in float32; ``--checkpoint best`` or ``last`` scores the other.
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S warmup_steps=200 --augment flip=true
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S max_epochs=4 --world /tmp/world1
     python benchmarks/bench_knobs.py --project /tmp/run-a grasp -S appearance.hue=40 --real-validation
+    python benchmarks/bench_knobs.py --project /tmp/run-a grasp --augment 'scale=[0.67,1.5]' --world /tmp/world1 \
+        --real-validation --crops 240 448
 """
 
 from __future__ import annotations
@@ -51,8 +56,9 @@ import numpy as np
 import torch
 import yaml
 
-from maskgd.augment import AppearanceConfig
-from maskgd.data.prepared import read_view_config
+from maskgd.augment import AppearanceConfig, make_view
+from maskgd.data import read_dataset
+from maskgd.data.prepared import read_index, read_view_config
 from maskgd.data.synthetic import SyntheticConfig, read_image_families
 from maskgd.data.synthetic.objects import make_object
 from maskgd.evaluation import (
@@ -163,6 +169,7 @@ def segmenter_figures(
     real_validation: bool,
     keep: str,
     scratch: Path,
+    crops: tuple[int, ...] = (),
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     inputs = stage["model"].get("inputs", "rgb")
@@ -193,13 +200,13 @@ def segmenter_figures(
         detector = load_trained(GraspLitModule, project / "models/grasp").model.eval()
         methods = Methods(params["train_grasp"]["model"]["angle_bins"], maskgd=detector)
     if world is not None:
-        world_params, world_prepared = read_world(world)
-        parts = read_parts(world_prepared, WORLD_PARTS, network)  # the masks predicted once, for both
-        figures["world"] = world_ious(parts)
-        figures["world_predicted"] = world_accuracy(methods, "maskgd", world_params, parts)
+        world_params = read_world(world)[0]
+        for suffix, parts in world_readings(world, crops, network):  # the masks predicted once, for both
+            figures[f"world{suffix}"] = world_ious(parts)
+            figures[f"world_predicted{suffix}"] = world_accuracy(methods, "maskgd", world_params, parts)
     if real_validation:
         rows = ("maskgd", "maskgd_without_depth", "heuristic")
-        figures["real_validation"] = real_validation_hits(methods, rows, network, project, params, prepared)
+        figures["real_validation"] = real_validation_hits(methods, rows, network, project, params, prepared, crops)
     if not with_test:
         return figures
     figures["test_by_family"] = {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())}
@@ -228,6 +235,33 @@ def read_parts(prepared: Path, names, segmenter=None) -> dict[str, tuple[list, d
         records, views = read_part(prepared / name)
         loaded[name] = (records, view_part(views) if segmenter is None else predicted_part(views, segmenter))
     return loaded
+
+
+def reframed_parts(world: Path, crop: int, segmenter=None) -> dict[str, tuple[list, dict]]:
+    """The other world's parts as :func:`read_parts` gives them, each view re-made from its frame at
+    ``crop`` (the held-out family's frames are the split stage's), with the generator's mask as its true
+    mask."""
+    params, prepared = read_world(world)
+    name = params["dataset"]
+    reader = params["datasets"][name]["format"]
+    view = replace(read_view_config(prepared), crop=crop)
+    loaded = {}
+    for part in WORLD_PARTS:
+        root = world / "data" / ("splits" if part == "background_shift" else "raw") / name
+        frames = read_dataset(root / "background_shift" if part == "background_shift" else root, reader)
+        records = read_index(prepared / part)
+        samples = [frames.load(frames.entry(record.sample_id)) for record in records]
+        views = [make_view(s.rgb, s.depth, s.mask, s.grasps, view) for s in samples]
+        loaded[part] = (records, view_part(views) if segmenter is None else predicted_part(views, segmenter))
+    return loaded
+
+
+def world_readings(world: Path, crops: tuple[int, ...], segmenter=None):
+    """The other world's parts as prepared (suffix ``""``), then framed at each of ``crops``
+    (``"@<crop>"``), with ``segmenter``'s masks where given."""
+    yield "", read_parts(read_world(world)[1], WORLD_PARTS, segmenter)
+    for crop in crops:
+        yield f"@{crop}", reframed_parts(world, crop, segmenter)
 
 
 def world_ious(parts: dict[str, tuple[list, dict]]) -> dict:
@@ -263,6 +297,7 @@ def grasp_figures(
     real_validation: bool,
     keep: str,
     scratch: Path,
+    crops: tuple[int, ...] = (),
 ) -> dict:
     L.seed_everything(stage["seed"], workers=True)
     bins = stage["model"]["angle_bins"]
@@ -292,36 +327,50 @@ def grasp_figures(
     segmenter = load_trained(SegmenterLitModule, project / "models/segmenter").model.eval() if needs_segmenter else None
     if world is not None:
         # Mask-GD's detector on the views whitened by their true masks, and by the project's segmenter's.
-        world_params, world_prepared = read_world(world)
-        figures["world"] = world_accuracy(methods, views_row, world_params, read_parts(world_prepared, WORLD_PARTS))
-        if variant == "maskgd":
-            segmented = read_parts(world_prepared, WORLD_PARTS, segmenter)
-            figures["world_predicted"] = world_accuracy(methods, real_row, world_params, segmented)
+        world_params = read_world(world)[0]
+        for suffix, parts in world_readings(world, crops, segmenter if variant == "maskgd" else None):
+            figures[f"world{suffix}"] = world_accuracy(methods, views_row, world_params, parts)
+            if variant == "maskgd":
+                figures[f"world_predicted{suffix}"] = world_accuracy(methods, real_row, world_params, parts)
     if real_validation:
         rows = (real_row, "heuristic")
-        figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared)
+        figures["real_validation"] = real_validation_hits(methods, rows, segmenter, project, params, prepared, crops)
     return figures
 
 
-def validation_frames(project: Path, params: dict, prepared: Path, segmenter) -> dict[str, dict]:
+def validation_frames(
+    project: Path, params: dict, prepared: Path, segmenter, crops: tuple[int, ...] = ()
+) -> dict[str, dict]:
     """Per set of ``evaluate.real_frames`` with a grouping file, its validation objects' frames (those kept
-    apart from the reported ones) as a part, framed as ``prepared``'s views and masked by ``segmenter``."""
-    return {
-        frames.name: load_real_frames(replace(frames, role="validation"), read_view_config(prepared), segmenter)
-        for frames in real_frame_sets(params["evaluate"]["real_frames"], project)
-        if frames.objects is not None
-    }
+    apart from the reported ones) as a part, framed as ``prepared``'s views and masked by ``segmenter``:
+    by the set's own crop (its name) and by each of ``crops`` (``<name>@<crop>``)."""
+    view = read_view_config(prepared)
+    parts = {}
+    for frames in real_frame_sets(params["evaluate"]["real_frames"], project):
+        if frames.objects is None:
+            continue
+        frames = replace(frames, role="validation")
+        parts[frames.name] = load_real_frames(frames, view, segmenter)
+        for crop in crops:
+            parts[f"{frames.name}@{crop}"] = load_real_frames(replace(frames, crop=crop), view, segmenter)
+    return parts
 
 
 def real_validation_hits(
-    methods: Methods, rows: tuple[str, ...], segmenter, project: Path, params: dict, prepared: Path
+    methods: Methods,
+    rows: tuple[str, ...],
+    segmenter,
+    project: Path,
+    params: dict,
+    prepared: Path,
+    crops: tuple[int, ...] = (),
 ) -> dict:
     """The hits of each of ``rows`` that the frames allow (Mask-GD: one look, no opening check), the
     heuristic's on ``segmenter``'s masks among them, on the validation objects' frames of each real set
-    with a grouping file, frame by frame for the first row."""
+    with a grouping file (at each of ``crops`` too), frame by frame for the first row."""
     methods = replace(methods, heuristic=params["evaluate"]["heuristic"])
     figures = {}
-    for name, data in validation_frames(project, params, prepared, segmenter).items():
+    for name, data in validation_frames(project, params, prepared, segmenter, crops).items():
         hits = {
             row: image_successes(methods.predict(row, data), data["truths"]) for row in rows if ROWS[row][1] in data
         }
@@ -378,6 +427,10 @@ def main() -> None:
         "--real-validation", action="store_true", help="also score the real sets' validation objects' frames"
     )
     parser.add_argument(
+        "--crops", type=int, nargs="+", default=[], metavar="PIXELS",
+        help="also frame the world's views and the real validation frames at these crops",
+    )  # fmt: skip
+    parser.add_argument(
         "--checkpoint", choices=KEEP,
         help="score the best validation epoch's weights or the last epoch's (default: what the stage keeps)",
     )  # fmt: skip
@@ -400,11 +453,12 @@ def main() -> None:
         if args.stage == "segmenter":
             figures = segmenter_figures(
                 project, params, stage, prepared, args.world, args.with_test, args.real_validation, keep, Path(scratch),
+                tuple(args.crops),
             )  # fmt: skip
         else:
             figures = grasp_figures(
                 project, params, stage, args.variant, prepared, segmented, args.world, args.with_test,
-                args.real_validation, keep, Path(scratch),
+                args.real_validation, keep, Path(scratch), tuple(args.crops),
             )  # fmt: skip
     header = {"benchmark": f"{args.stage} with changed settings", **context(), "project": str(project)}
     if args.stage == "grasp":

@@ -25,7 +25,7 @@ from common import context
 
 
 def paired_rows(base: list[dict], other: list[dict]) -> dict[str, tuple[list, list, list]]:
-    """Per measure (``world``, ``world_predicted``, ``real:<set>``; for ``bench_finetune.py``,
+    """Per measure (``world``, ``world_predicted``, ``real:<set>``, each ``@<crop>`` too; for ``bench_finetune.py``,
     ``<run>:<method>`` on the held-out frames), the two settings' values on the same views and seeds (or
     folds), and each view's object, from per-seed outputs of ``bench_knobs.py`` or ``bench_finetune.py``."""
     measures: dict[str, tuple[list, list, list]] = {}
@@ -44,7 +44,9 @@ def paired_rows(base: list[dict], other: list[dict]) -> dict[str, tuple[list, li
 
 def _per_view(first: dict, second: dict) -> dict[str, tuple[dict, dict]]:
     views = {}
-    for name in ("world", "world_predicted"):  # the detector's on true and on predicted masks
+    # The detector's on true and on predicted masks (``world``, ``world_predicted``), at other crops too
+    # (``world@240``).
+    for name in sorted(key for key in first.keys() & second.keys() if key.startswith("world")):
         if all(_has_views(f.get(name)) for f in (first, second)):
             views[name] = tuple(_world(f[name]) for f in (first, second))
     for name in first.get("real_validation", {}).keys() & second.get("real_validation", {}).keys():

@@ -11,8 +11,11 @@ import lightning as L
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from maskgd.baselines import principal_axis_grasp
+from maskgd.data.prepared import read_view
+from maskgd.grasp import as_array
 from maskgd.tracking import use_store
 from maskgd.training.run import TrainerConfig, fit, load_trained
 from maskgd.training.segmentation import MONITOR, SegmentationDataModule, SegmenterLitModule
@@ -196,3 +199,42 @@ def test_two_fine_tunings_pair_on_their_held_out_frames_per_run_and_method():
     other = {"results": {"fine_tuned": {"held_out": _fine_tuning({"maskgd": [True, True, False, True]})}}}
     a, b, objects = compare_knobs.paired_rows([base], [other])["fine_tuned:maskgd"]
     assert (sum(a), sum(b), objects) == (2.0, 3.0, ["a", "a", "b", "b"])
+
+
+def _knob_run(world: dict[str, list[bool]], real: dict[str, list[bool]]) -> dict:
+    """A bench_knobs.py output: per world reading its views' hits (views v0-v3 of objects 1, 1, 2, 2) and
+    per set of validation frames its frames' (f0-f1 of object a)."""
+    views = [("v0", "1"), ("v1", "1"), ("v2", "2"), ("v3", "2")]
+    figures = {
+        name: {"val": {"per_view": [[k, o, hit] for (k, o), hit in zip(views, hits, strict=True)]}}
+        for name, hits in world.items()
+    }
+    figures["real_validation"] = {
+        name: {"per_frame": [[f"f{i}", "a", hit] for i, hit in enumerate(hits)]} for name, hits in real.items()
+    }
+    return {"figures": figures}
+
+
+def test_knob_runs_pair_at_each_crop_of_the_world_and_of_the_real_frames():
+    base = _knob_run({"world": [1, 1, 0, 0], "world@448": [0, 0, 0, 0]}, {"cornell": [1, 0], "cornell@448": [0, 0]})
+    other = _knob_run({"world": [1, 1, 1, 0], "world@448": [1, 0, 1, 0]}, {"cornell": [1, 1], "cornell@448": [1, 0]})
+    rows = compare_knobs.paired_rows([base], [other])
+    assert set(rows) == {"world", "world@448", "real:cornell", "real:cornell@448"}
+    assert [sum(rows["world@448"][k]) for k in (0, 1)] == [0.0, 2.0]
+    assert rows["world@448"][2] == ["1", "1", "2", "2"]
+    assert [sum(rows["real:cornell@448"][k]) for k in (0, 1)] == [0.0, 1.0]
+
+
+def test_the_world_is_framed_again_at_another_crop_from_its_own_frames(data_project):
+    crop = yaml.safe_load((data_project / "params.yaml").read_text())["datasets"]["synthetic"]["crop"]
+    prepared = data_project / "data/prepared/synthetic"
+    same, wider = bench_knobs.reframed_parts(data_project, crop), bench_knobs.reframed_parts(data_project, crop + 96)
+    assert set(same) == set(bench_knobs.WORLD_PARTS) and sum(len(records) for records, _ in same.values()) > 0
+    for part, (records, data) in same.items():
+        views = [read_view(prepared / part, record) for record in records]
+        for view, image, truths in zip(views, data["images"], data["truths"], strict=True):
+            np.testing.assert_array_equal(image, view.image)  # the augment stage's own framing, again
+            np.testing.assert_allclose(as_array(truths), as_array(view.grasps), atol=1e-3)
+        # A wider crop shows the same objects smaller.
+        areas = [(a.sum(), b.sum()) for a, b in zip(data["true_masks"], wider[part][1]["true_masks"], strict=True)]
+        assert all(smaller < area for area, smaller in areas if area)
