@@ -154,3 +154,14 @@ def test_the_tables_colours_start_as_table_inside_the_central_square():
     plain = np.full((160, 160, 3), 200, dtype=np.uint8)
     distance, reach = table_colour_distance(plain, band)
     assert (distance <= reach).all()
+
+
+def test_the_target_is_the_object_nearest_the_middle_of_the_view():
+    mask = np.zeros((100, 100), bool)
+    mask[5:30, 5:95] = True  # a board at the back: the largest thing in view
+    mask[55:62, 40:52] = True  # the object, just off the middle
+    target = target_mask(mask)
+    assert target.sum() == 7 * 12 and target[58, 45]
+    mask[47:53, 47:53] = True  # another on the middle itself wins, whatever its size
+    assert target_mask(mask).sum() == 36
+    assert not target_mask(np.zeros((100, 100), bool)).any()

@@ -119,12 +119,12 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     predicted = top1_predictions(detector, whitened, bins=19)
     assert metrics["image_wise"]["maskgd_gt_mask"] == round(top1_accuracy(predicted, truths).accuracy, 4)
     # The headline row is the deployed path's (issue 29): the registered pipeline, told to grasp the
-    # largest object of each test view handed to it as a frame, scores what the stage reports. A stage
+    # central object of each test view handed to it as a frame, scores what the stage reports. A stage
     # that whitened with the whole predicted mask (its specks too) would differ where a view has several.
     deployed = Pipeline.from_registry(f"models:/{PIPELINE}@champion", project)
     frame = (0, 0, deployed.view.size)  # the view itself: cut and resized to the same pixels
     views = read_part(part)[1]
-    answers = [deployed.predict(v.image, v.depth, target="largest", crop=frame) for v in views]
+    answers = [deployed.predict(v.image, v.depth, target="central", crop=frame) for v in views]
     top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["maskgd"] == round(top1_accuracy(top, truths).accuracy, 4)
     # The pipeline registered for cameras without depth is the whole-image row's detector: given no
@@ -135,7 +135,7 @@ def test_repro_trains_evaluates_tracks_and_promotes(project, tmp_path):
     top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["whole_image"] == round(top1_accuracy(top, truths).accuracy, 4)
     # The default pipeline given no depth map and asked for a colour camera's masks scores its own row.
-    answers = [deployed.predict(v.image, None, target="largest", crop=frame, colour_only=True) for v in views]
+    answers = [deployed.predict(v.image, None, target="central", crop=frame, colour_only=True) for v in views]
     top = [a.best.grasp if a.best else None for a in answers]
     assert metrics["image_wise"]["maskgd_without_depth"] == round(top1_accuracy(top, truths).accuracy, 4)
     assert metrics["image_wise"]["images"] == len(records) > 0

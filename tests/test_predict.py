@@ -96,7 +96,7 @@ def test_grasps_come_back_in_the_input_frame(pipeline):
     assert prediction.best == found.grasps[0]
 
 
-def test_the_target_is_chosen_by_index_pixel_or_size(pipeline):
+def test_the_target_is_chosen_by_index_pixel_size_or_place(pipeline):
     rgb = scene([(250, 200, 22), (390, 250, 35), (320, 330, 15)])  # three objects, apart
     everything = pipeline.predict(rgb)
     assert [o.target for o in everything.objects] == [True, True, True]
@@ -105,6 +105,10 @@ def test_the_target_is_chosen_by_index_pixel_or_size(pipeline):
     largest = pipeline.predict(rgb, target="largest")
     assert [o.target for o in largest.objects] == [True, False, False]
     assert all(not o.grasps for o in largest.objects[1:])
+    # The object nearest the view's middle (the frame's centred square), not the largest, at its side.
+    aside = scene([(440, 240, 35), (330, 250, 15)])
+    assert [o.target for o in pipeline.predict(aside, target="central").objects] == [False, True]
+    assert [o.target for o in pipeline.predict(aside, target="largest").objects] == [True, False]
     on_small = pipeline.predict(rgb, target=(320, 330))
     assert [o.target for o in on_small.objects] == [False, False, True]
     assert pipeline.predict(rgb, target=1).objects[1].target
@@ -115,9 +119,9 @@ def test_the_target_is_chosen_by_index_pixel_or_size(pipeline):
 
 
 def test_targets_parse_from_text():
-    assert parse_target("all") == "all" and parse_target("largest") == "largest"
+    assert [parse_target(t) for t in ("all", "central", "largest")] == ["all", "central", "largest"]
     assert parse_target("2") == 2 and parse_target("12.5, 40") == (12.5, 40.0)
-    with pytest.raises(PipelineError, match="expected all, largest"):
+    with pytest.raises(PipelineError, match="expected all, central, largest"):
         parse_target("biggest")
 
 

@@ -174,7 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     predict.add_argument("--root", type=Path, default=Path.cwd(), help="the project (holding mlruns/)")
     predict.add_argument(
-        "--target", default="all", help="all, largest, an object's index (largest first), or a pixel x,y on it"
+        "--target",
+        default="all",
+        help="all, central (the object nearest the view's middle), largest, an object's index (largest first), "
+        "or a pixel x,y on it",
     )
     predict.add_argument("--top-k", type=int, default=5, help="grasps per object")
     predict.add_argument(

@@ -24,11 +24,26 @@ def object_masks(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> list[np.n
     return [labels == i for i in sorted((i for i in range(1, count) if areas[i] >= min_area), key=lambda i: -areas[i])]
 
 
+def nearest_to_centre(objects: list[np.ndarray]) -> int:
+    """The index of the object nearest the middle of the view: the one on the centre pixel, or else the one
+    whose nearest pixel is closest to it (the first, so the larger, of equals)."""
+    height, width = objects[0].shape
+    centre_y, centre_x = (height - 1) / 2, (width - 1) / 2
+    distances = []
+    for obj in objects:
+        ys, xs = np.nonzero(obj)
+        distances.append(float(np.min((ys - centre_y) ** 2 + (xs - centre_x) ** 2)))
+    return int(np.argmin(distances))
+
+
 def target_mask(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> np.ndarray:
-    """The object the deployed pipeline grasps in a view of one object (its target ``largest``): the
-    largest of :func:`object_masks`, or no pixel at all."""
+    """The object the deployed pipeline grasps in a view of one object (its target ``central``): of
+    :func:`object_masks`, the one nearest the middle of the view, or no pixel at all. The views frame
+    the work area with the object in the middle (as :func:`central_object_mask` takes them); the
+    largest object in view can be something at its edge that stands above the table, such as the
+    board at the back of Cornell's frames once a wider crop shows it (docs/benchmarks.md)."""
     objects = object_masks(mask, min_area)
-    return objects[0] if objects else np.zeros(mask.shape, dtype=bool)
+    return objects[nearest_to_centre(objects)] if objects else np.zeros(mask.shape, dtype=bool)
 
 
 def whiten(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -104,7 +119,7 @@ def central_object_mask(image: np.ndarray, margin: float = 0.1, work_size: int =
     square as a whole where the band explains every pixel). What a colour camera's view gets in place
     of a segmenter that reads height: the views frame the work area with the objects in its middle, as
     the training views, Cornell's and Jacquard's frames do (a distractor inside the square is found
-    too; the largest object is the target)."""
+    too; the one nearest the middle is the target)."""
     square = central_square(image.shape[:2], margin)
     labels = np.full(square.shape, cv2.GC_BGD, dtype=np.uint8)
     labels[square] = cv2.GC_PR_FGD

@@ -29,7 +29,7 @@ from mlflow.exceptions import MlflowException
 from torch import nn
 
 from maskgd.augment import Framing, ViewConfig, view_image
-from maskgd.masks import MIN_OBJECT_AREA, object_masks, whiten
+from maskgd.masks import MIN_OBJECT_AREA, nearest_to_centre, object_masks, whiten
 from maskgd.models import to_tensor
 from maskgd.models.detector import decode_detections
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
@@ -43,7 +43,8 @@ from maskgd.training.run import load_trained
 from maskgd.training.segmentation import SegmenterLitModule
 
 BUNDLE = "pipeline.json"
-# "all", "largest", an object's index, or a pixel (x, y) of the input image on the object.
+# "all", "central" (the object nearest the view's centre), "largest", an object's index, or a pixel
+# (x, y) of the input image on the object.
 Target = str | int | tuple[float, float]
 
 
@@ -52,18 +53,20 @@ class PipelineError(ValueError):
 
 
 def parse_target(text: str | int | Sequence[float]) -> Target:
-    """A target from the command line or a request: ``all``, ``largest``, ``INDEX`` or ``x,y``."""
+    """A target from the command line or a request: ``all``, ``central``, ``largest``, ``INDEX`` or ``x,y``."""
     if isinstance(text, int) or (isinstance(text, Sequence) and not isinstance(text, str)):
         return text if isinstance(text, int) else (float(text[0]), float(text[1]))
     text = text.strip()
-    if text in ("all", "largest"):
+    if text in ("all", "central", "largest"):
         return text
     if text.isdigit():
         return int(text)
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
-        raise PipelineError(f"target {text!r}: expected all, largest, an object index, or a pixel x,y") from None
+        raise PipelineError(
+            f"target {text!r}: expected all, central, largest, an object index, or a pixel x,y"
+        ) from None
     return x, y
 
 
@@ -217,6 +220,8 @@ class Pipeline:
         scale = side / self.view.size
         view_masks = object_masks(mask, self.min_object_area)
         frame_masks = [_to_frame(m, (height, width), (left, top, side)) for m in view_masks]
+        if target == "central" and view_masks:
+            target = nearest_to_centre(view_masks)  # in the view, whose middle is the crop's
         chosen, note = _choose(target, frame_masks)
         whitened = [to_tensor(whiten(image, view_masks[i])) for i in chosen]
         detections = self.detect(whitened) if whitened else []

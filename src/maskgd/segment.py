@@ -106,7 +106,7 @@ def predict_masks(
 
 def segment_part(model: Segmenter, part_dir: Path, out_dir: Path, batch_size: int = 16) -> dict:
     """Whiten every view of a prepared part as the deployed pipeline whitens a view of one object (the
-    largest object its predicted mask finds, :func:`maskgd.masks.target_mask`); write the whitened
+    object its predicted mask finds nearest the view's middle, :func:`maskgd.masks.target_mask`); write the whitened
     images, the predicted masks and the part's index under ``out_dir``. Returns the masks' IoU against the
     part's own masks."""
     records = read_index(part_dir)

@@ -1,7 +1,7 @@
 """The parts the methods are scored on, each a dict of per-view lists: ``truths`` (each view's labelled
 grasps), ``images``, ``depths``, where the views have true masks ``true_masks`` and ``true_whitened``
 (the views whitened with them), and, where the segmenter's masks are known, ``predicted_masks``,
-``target_masks`` (the largest object each finds, the one the deployed pipeline grasps:
+``target_masks`` (the object each finds nearest the view's middle, the one the deployed pipeline grasps:
 :func:`maskgd.masks.target_mask`) and ``whitened`` (the views whitened with those). A prepared test
 part adds its ``records``, a set of real frames its ``object_ids``, ``sample_ids`` and the frames it
 ``skipped``; given a height-reading segmenter, ``whitened_without_depth``: the views whitened as they

@@ -76,7 +76,7 @@ class GraspViews(Dataset):
         sources = [read_rgb(prepared_part / "images" / f"{record.key}.png") for record in self.records]
         if whitening == "labels":
             keeps = [read_mask(prepared_part / "masks" / f"{record.key}.png") for record in self.records]
-        elif whitening == "predicted":  # the object the segment stage whitened: its mask's largest
+        elif whitening == "predicted":  # the object the segment stage whitened: its mask's central one
             keeps = [target_mask(read_mask(segmented_part / "masks" / f"{r.key}.png")) for r in self.records]
         else:
             keeps = [None] * len(sources)
