@@ -13,7 +13,8 @@ for which the top-1's opening and jaw are printed beside those of the labelled g
 that overlaps it most, and the frame's median labelled opening and jaw (view pixels).
 
 With ``--role validation`` a set with a grouping file is read for its validation objects instead
-(the frames kept apart for choices). ``--opening-weights 0 0.2`` and ``--turns 1 4`` are test-time
+(the frames kept apart for choices); ``--crop 448`` frames every set by that centred square instead of
+its own (another camera's scale). ``--opening-weights 0 0.2`` and ``--turns 1 4`` are test-time
 settings to compare: the methods run once per opening-check weight and quarter-turn count (each pair of
 them; the stage's own where one is not given), and each variant's hits are put against the first
 variant's, frame by frame, for Mask-GD and the whole-image detector, with an interval that resamples
@@ -163,6 +164,7 @@ def main() -> None:
     parser.add_argument("project", type=Path, help="a project whose default dvc repro has run")
     parser.add_argument("--set", dest="names", action="append", help="only this set of real frames (repeatable)")
     parser.add_argument("--role", help="read this role's objects of a set with a grouping file (validation, test)")
+    parser.add_argument("--crop", type=int, help="frame every set by this centred square instead of its own")
     parser.add_argument("--opening-weights", type=float, nargs="+", help="opening-check weights to compare")
     parser.add_argument("--turns", type=int, nargs="+", help="quarter-turn counts (1-4) to compare")
     args = parser.parse_args()
@@ -183,6 +185,8 @@ def main() -> None:
     sets = [s for s in real_frame_sets(stage["real_frames"], project) if not args.names or s.name in args.names]
     if args.role:
         sets = [replace(s, role=args.role) if s.objects is not None else s for s in sets]
+    if args.crop:
+        sets = [replace(s, crop=args.crop) for s in sets]
     pipelines = {label: stage_methods(models, stage, bins, whole_image, *chosen) for label, chosen in variants.items()}
     diagnosed = {frames.name: {} for frames in sets}
     for label, (pipeline, methods) in pipelines.items():
@@ -194,6 +198,7 @@ def main() -> None:
         **context(),
         "project": str(project),
         "role": args.role,
+        "crop": args.crop,
         "view_size": pipelines[labels[0]][0].view.size,
         "opening_weights": weights,
         "turns": turns,
