@@ -119,7 +119,7 @@ def verdict(prediction, truths: list[Grasp]) -> str:
 
 def panel(pipeline: Pipeline, frame: Frame, size: int = PANEL) -> np.ndarray:
     """One frame's view with its predicted outline and top-1 grasp, and a caption strip under it."""
-    prediction = top1_only(pipeline.predict(frame.rgb, frame.depth, target="largest", crop=frame.crop))
+    prediction = top1_only(pipeline.predict(frame.rgb, frame.depth, target="central", crop=frame.crop))
     square = crop_box(frame.rgb.shape[:2], pipeline.view.crop if frame.crop is None else frame.crop)
     view, carried = framed(frame.rgb, prediction, square, size)
     drawn = draw_prediction(view, carried)
