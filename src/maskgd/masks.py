@@ -24,16 +24,20 @@ def object_masks(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> list[np.n
     return [labels == i for i in sorted((i for i in range(1, count) if areas[i] >= min_area), key=lambda i: -areas[i])]
 
 
+def distances_to(objects: list[np.ndarray], x: float, y: float) -> list[float]:
+    """Each object's distance, in pixels, from the point ``(x, y)`` to its nearest pixel."""
+    distances = []
+    for obj in objects:
+        ys, xs = np.nonzero(obj)
+        distances.append(float(np.min(np.hypot(xs - x, ys - y))))
+    return distances
+
+
 def nearest_to_centre(objects: list[np.ndarray]) -> int:
     """The index of the object nearest the middle of the view: the one on the centre pixel, or else the one
     whose nearest pixel is closest to it (the first, so the larger, of equals)."""
     height, width = objects[0].shape
-    centre_y, centre_x = (height - 1) / 2, (width - 1) / 2
-    distances = []
-    for obj in objects:
-        ys, xs = np.nonzero(obj)
-        distances.append(float(np.min((ys - centre_y) ** 2 + (xs - centre_x) ** 2)))
-    return int(np.argmin(distances))
+    return int(np.argmin(distances_to(objects, (width - 1) / 2, (height - 1) / 2)))
 
 
 def target_mask(mask: np.ndarray, min_area: int = MIN_OBJECT_AREA) -> np.ndarray:

@@ -29,7 +29,7 @@ from mlflow.exceptions import MlflowException
 from torch import nn
 
 from maskgd.augment import Framing, ViewConfig, view_image
-from maskgd.masks import MIN_OBJECT_AREA, nearest_to_centre, object_masks, whiten
+from maskgd.masks import MIN_OBJECT_AREA, distances_to, nearest_to_centre, object_masks, whiten
 from maskgd.models import to_tensor
 from maskgd.models.detector import decode_detections
 from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
@@ -345,10 +345,7 @@ def _choose(target: Target, masks: list[np.ndarray], pick_radius: float = 15.0) 
             if mask[int(y), int(x)]:
                 return [index], ""
     # Off every mask: the nearest object, if a click this close was meant for it.
-    distances = []
-    for mask in masks:
-        ys, xs = np.nonzero(mask)
-        distances.append(float(np.min(np.hypot(xs - x, ys - y))))
+    distances = distances_to(masks, x, y)
     nearest = int(np.argmin(distances))
     if distances[nearest] <= pick_radius:
         return [nearest], ""
