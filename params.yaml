@@ -84,6 +84,10 @@ augment:
   copies: 3             # views per training image: the plain one and copies - 1 augmented
   seed: 0
   use_flagged: false    # train on masks the labeller flagged as doubtful
+  # A target larger (square root of its mask's area) than this quantile of the training views' objects
+  # is framed again wider by the deployed pipeline, so the detector sees it at a scale it learned
+  # (null: never); chosen on the other world and the Cornell validation frames (docs/benchmarks.md).
+  largest_object_quantile: 0.9
   workers: 2
   augmentation:
     rotate: 180         # degrees, either way

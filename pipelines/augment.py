@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 from maskgd.augment import AugmentConfig, ViewConfig
 from maskgd.data import read_dataset
-from maskgd.data.prepared import MaskChoice, prepare_part, write_view_config
+from maskgd.data.prepared import MaskChoice, object_size_quantile, prepare_part, write_view_config
 from maskgd.splits import Split
 
 from common import dataset_params, load_params, write_json
@@ -48,7 +49,10 @@ def main() -> None:
             seed=stage["seed"],
             workers=stage["workers"],
         )
-    write_view_config(out_dir, view)
+    # The detector has seen few objects larger than this: the deployed pipeline frames those wider.
+    quantile = stage["largest_object_quantile"]
+    largest = None if quantile is None else object_size_quantile(out_dir / "train", quantile)
+    write_view_config(out_dir, replace(view, largest_object=largest))
     shift_dir = Path("data/splits") / name / "background_shift"
     if shift_dir.exists():
         shifted = read_dataset(shift_dir, entry["format"])

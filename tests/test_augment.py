@@ -2,9 +2,20 @@ import cv2
 import numpy as np
 import pytest
 
-from maskgd.augment import AugmentConfig, ViewConfig, augment, build_augmenter, crop_box, make_view, to_rgd
+from maskgd.augment import (
+    AugmentConfig,
+    ViewConfig,
+    augment,
+    build_augmenter,
+    crop_box,
+    grasp_in_frame,
+    make_view,
+    object_size,
+    to_rgd,
+    wider_framing,
+)
 from maskgd.data import read_cornell
-from maskgd.data.prepared import MaskChoice, prepare_part, read_index, read_view
+from maskgd.data.prepared import MaskChoice, object_size_quantile, prepare_part, read_index, read_view
 from maskgd.grasp import Grasp
 
 
@@ -57,6 +68,50 @@ def test_view_crops_at_the_centre_and_drops_grasps_that_leave(samples):
     assert view.grasps[0].x == pytest.approx((first.x - 160) / 2) and view.grasps[0].w == pytest.approx(first.w / 2)
     assert view.grasps[0].theta == pytest.approx(first.theta)
     assert view.mask[int(view.grasps[0].y), int(view.grasps[0].x)]
+
+
+def test_a_views_grasps_go_back_to_the_frame_exactly(samples):
+    sample = samples[0]
+    for crop in (320, (100, 60, 400)):
+        view = make_view(sample.rgb, sample.depth, sample.mask, sample.grasps, ViewConfig(crop=crop, size=160))
+        box = crop_box(sample.rgb.shape[:2], crop)
+        back = [grasp_in_frame(g, box, 160).as_tuple() for g in view.grasps]
+        kept = [
+            g.as_tuple() for g in sample.grasps if box[0] <= g.x < box[0] + box[2] and box[1] <= g.y < box[1] + box[2]
+        ]
+        np.testing.assert_allclose(back, kept, atol=1e-9)
+
+
+def disc(centre: tuple[int, int], radius: int, size: int = 160) -> np.ndarray:
+    mask = np.zeros((size, size), np.uint8)
+    cv2.circle(mask, centre, radius, 1, -1)
+    return mask.astype(bool)
+
+
+def test_an_object_larger_than_the_training_views_show_is_framed_wider_around_it():
+    config = ViewConfig(crop=320, size=160, largest_object=40.0)
+    box = (160, 80, 320)  # the centred crop of a 640x480 frame
+    big = disc((80, 80), 30)  # size 53: framed 53/40 wider, centred where it lies
+    left, top, side = wider_framing(box, big, config, (480, 640))
+    assert side == round(320 * object_size(big) / 40)
+    assert (left + side / 2, top + side / 2) == pytest.approx((320.5, 240.5), abs=1)
+    # Near the frame's edge the square moves inside the frame; it never grows beyond the frame.
+    edge = disc((150, 20), 30)
+    left, top, side = wider_framing(box, edge, config, (480, 640))
+    assert top == 0 and left + side <= 640 and side == round(320 * object_size(edge) / 40)
+    assert wider_framing(box, disc((80, 80), 60), config, (480, 640))[2] == 480
+    # Small enough, no wider square to be had, or no size learned: the view stays.
+    assert wider_framing(box, disc((80, 80), 15), config, (480, 640)) is None
+    assert wider_framing((0, 0, 480), big, config, (480, 640)) is None
+    assert wider_framing(box, big, ViewConfig(crop=320, size=160), (480, 640)) is None
+
+
+def test_the_largest_training_objects_size_is_a_quantile_of_the_parts_masks(synthetic_root, tmp_path):
+    dataset = read_cornell(synthetic_root)
+    prepare_part(dataset, dataset.sample_ids[:5], tmp_path / "train", ViewConfig(), MaskChoice(None, {}), workers=1)
+    sizes = [object_size(read_view(tmp_path / "train", r).mask) for r in read_index(tmp_path / "train")]
+    assert object_size_quantile(tmp_path / "train", 0.9) == round(float(np.quantile(sizes, 0.9)), 2)
+    assert object_size_quantile(tmp_path / "train", 1.0) == round(max(sizes), 2)
 
 
 def test_rgd_replaces_blue_with_depth(samples):

@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 import urllib.request
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -24,11 +24,11 @@ import torch
 from torch import nn
 
 from maskgd import Pipeline
-from maskgd.augment import ViewConfig, view_image
+from maskgd.augment import ViewConfig, grasp_in_frame, view_image, wider_framing
 from maskgd.cli import main as cli
 from maskgd.data import DatasetError, read_cornell
 from maskgd.data.images import read_depth, read_rgb, write_depth
-from maskgd.masks import whiten
+from maskgd.masks import object_masks, whiten
 from maskgd.models import to_tensor
 from maskgd.models.detector import DetectorConfig, build_detector, decode_detections
 from maskgd.models.opening import OpeningCheckConfig
@@ -94,6 +94,29 @@ def test_grasps_come_back_in_the_input_frame(pipeline):
         assert (got.grasp.w, got.grasp.h) == pytest.approx((want.grasp.w * scale, want.grasp.h * scale))
         assert got.grasp.theta == want.grasp.theta and got.score == want.score
     assert prediction.best == found.grasps[0]
+
+
+def test_an_object_larger_than_the_training_objects_is_seen_again_in_a_wider_view(pipeline):
+    rgb = scene([(300, 250, 80), (420, 150, 20)])  # in the 64-px view: sizes 28 and 7
+    wide = Pipeline(pipeline.segmenter, pipeline.detector, replace(VIEW, largest_object=20.0), angle_bins=19)
+    seen, again = pipeline.predict(rgb, target="all"), wide.predict(rgb, target="all")
+    # The masks are the first view's; the small object's grasps are the same.
+    for one, other in zip(seen.objects, again.objects, strict=True):
+        np.testing.assert_array_equal(one.mask, other.mask)
+    assert seen.objects[1].grasps == again.objects[1].grasps
+    # The large one's are the detector's on the wider square of the frame centred on it, whitened there.
+    image, _, box = view_image(rgb, None, VIEW)
+    view_mask = ForegroundSegmenter().predict_masks(to_tensor(image)[None])[0].numpy()
+    square = wider_framing(box, object_masks(view_mask)[0], wide.view, rgb.shape[:2])
+    assert square[2] > box[2]
+    wider, _, _ = view_image(rgb, None, VIEW, square)
+    mask = object_masks(ForegroundSegmenter().predict_masks(to_tensor(wider)[None])[0].numpy())[0]
+    with torch.no_grad():
+        (detection,) = pipeline.detect([to_tensor(whiten(wider, mask))])
+    expected = [grasp_in_frame(g.grasp, square, VIEW.size).as_tuple() for g in decode_detections(detection)[:5]]
+    got = [g.grasp.as_tuple() for g in again.objects[0].grasps]
+    np.testing.assert_allclose(got, expected, rtol=1e-5)  # detected in one batch with the other object
+    assert got != [g.grasp.as_tuple() for g in seen.objects[0].grasps]
 
 
 def test_the_target_is_chosen_by_index_pixel_size_or_place(pipeline):

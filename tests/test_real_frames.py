@@ -4,13 +4,14 @@ with tiny untrained models."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from maskgd.augment import ViewConfig
+from maskgd.augment import ViewConfig, grasp_in_frame
 from maskgd.data import DatasetError, GraspDataset, SampleEntry
 from maskgd.data.grouping import FrameObject, group_objects, read_grouping
 from maskgd.evaluation import Methods, load_real_frames, real_frame_sets, render_report, score_real_frames
@@ -172,6 +173,30 @@ def test_a_height_reading_segmenter_adds_mask_gd_as_a_colour_camera_runs_it(corn
     block = score_real_frames(methods, frames, pipeline, seed=0)
     assert {"maskgd", "maskgd_without_depth", "whole_image", "heuristic"} <= set(block)
     assert {"maskgd-maskgd_without_depth", "maskgd_without_depth-whole_image"} <= set(block["differences"])
+
+
+def test_a_target_larger_than_the_training_objects_is_whitened_in_a_wider_view_and_answers_in_its_own(
+    cornell_set, segmenter
+):
+    (frames,) = real_frame_sets([cornell_set | {"role": "test"}])
+    plain = load_real_frames(frames, VIEW, segmenter)
+    assert plain["whitened_squares"] == [None] * 3  # no size learned: every view stays
+    part = load_real_frames(frames, replace(VIEW, largest_object=1.0), segmenter)
+    methods = Methods(19, Pipeline(segmenter, tiny_detector(), VIEW, angle_bins=19).detect)
+    # The baselines keep the frames' views; Mask-GD's answers come from the wider views, in the first view's pixels.
+    for key in ("images", "target_masks", "truths"):
+        assert all(np.array_equal(a, b) for a, b in zip(plain[key], part[key], strict=True))
+    # This untrained segmenter finds no object with depth (nothing to frame); GrabCut's by colour does.
+    assert not any(m.any() for m in part["target_masks"]) and part["whitened_squares"] == [None] * 3
+    framed = [square for square in part["whitened_without_depth_squares"] if square is not None]
+    assert framed and all(side > VIEW.size for _, _, side in framed)
+    for inputs in ("whitened", "whitened_without_depth"):
+        bare = methods.predict("maskgd", {"whitened": part[inputs]})
+        answers = methods.predict("maskgd", {"whitened": part[inputs], "whitened_squares": part[f"{inputs}_squares"]})
+        for i, (grasp, square) in enumerate(zip(bare, part[f"{inputs}_squares"], strict=True)):
+            assert answers[i] == (
+                grasp if square is None or grasp is None else grasp_in_frame(grasp, square, VIEW.size)
+            )
 
 
 def test_a_set_that_cannot_be_read_is_skipped_whole_with_the_reason(cornell_set, segmenter, tmp_path):

@@ -11,7 +11,7 @@ the moved corners.
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import albumentations as A
 import cv2
@@ -37,12 +37,15 @@ class View:
 class ViewConfig:
     """``crop``: side of the centre crop in source pixels (None: the largest centred square);
     ``size``: side of the square the crop is resized to; ``depth_range_m``: near and far limits
-    that RGD scales to 0-255."""
+    that RGD scales to 0-255; ``largest_object``: the size (square root of the mask's area, view
+    pixels) above which the training views show few objects (a quantile the augment stage measures),
+    so that a larger target is framed again wider (:func:`wider_framing`; None: never)."""
 
     crop: int | None = 320
     size: int = 160
     input: str = "rgb"
     depth_range_m: tuple[float, float] = (0.5, 1.2)
+    largest_object: float | None = None
 
     def __post_init__(self) -> None:
         if self.input not in INPUTS:
@@ -167,6 +170,47 @@ def view_image(
             raise ValueError("RGD input needs a depth image")
         image = to_rgd(image, view_depth, config.depth_range_m)
     return image, view_depth, (left, top, side)
+
+
+def object_size(mask: np.ndarray) -> float:
+    """An object's size in its view: the square root of its mask's area, in pixels."""
+    return float(np.sqrt(np.count_nonzero(mask)))
+
+
+def centre_in_frame(view_mask: np.ndarray, box: tuple[int, int, int], size: int) -> tuple[float, float]:
+    """The centre of a view's mask (its pixels' mean), in the frame the view of ``size`` was cut from at ``box``."""
+    left, top, side = box
+    ys, xs = np.nonzero(view_mask)
+    return left + (xs.mean() + 0.5) * side / size, top + (ys.mean() + 0.5) * side / size
+
+
+def wider_framing(
+    box: tuple[int, int, int], view_mask: np.ndarray, config: ViewConfig, shape: tuple[int, int]
+) -> tuple[int, int, int] | None:
+    """The square of a frame of ``shape`` (H, W) that shows the object of ``view_mask`` (in the view
+    cut from ``box``) at ``config.largest_object``, centred on it as far as the frame allows, where the
+    object is larger than that in its view; None where it is not, or the frame holds no wider square.
+    Objects larger than the training views showed cost the detector most, smaller ones little
+    (docs/benchmarks.md, the settings table)."""
+    size = object_size(view_mask)
+    if config.largest_object is None or size <= config.largest_object:
+        return None
+    left, top, side = box
+    height, width = shape
+    wider = min(round(side * size / config.largest_object), height, width)
+    if wider <= side:
+        return None
+    centre_x, centre_y = centre_in_frame(view_mask, box, config.size)
+    new_left = int(round(min(max(centre_x - wider / 2, 0), width - wider)))
+    new_top = int(round(min(max(centre_y - wider / 2, 0), height - wider)))
+    return new_left, new_top, wider
+
+
+def grasp_in_frame(grasp: Grasp, box: tuple[int, int, int], size: int) -> Grasp:
+    """A grasp found in a view of ``size`` pixels, in the pixels of the frame it was cut from at ``box``."""
+    left, top, side = box
+    scale = side / size
+    return replace(grasp, x=left + grasp.x * scale, y=top + grasp.y * scale, w=grasp.w * scale, h=grasp.h * scale)
 
 
 def make_view(

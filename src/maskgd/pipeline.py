@@ -6,6 +6,10 @@ of the mask -- is whitened on its own and handed to the detector, so that the ro
 grasp on one object among several. Grasps come back in the input frame's pixels. Objects outside
 the view's crop are not seen.
 
+An object larger in its view than the training views' objects (``ViewConfig.largest_object``) is
+seen again in a wider square of the frame centred on it, so that the detector sees it at a scale it
+learned (:func:`maskgd.segment.framed_again`); its mask stays the first view's.
+
 A camera other than the training one is framed with ``crop``: the square of the frame that shows
 what the training crop showed (the work area at the scale objects had in training), as a centred
 side or ``(left, top, side)``; :func:`crop_for_scale` turns "my pixels per training pixel" into it.
@@ -28,7 +32,7 @@ import torch
 from mlflow.exceptions import MlflowException
 from torch import nn
 
-from maskgd.augment import Framing, ViewConfig, view_image
+from maskgd.augment import Framing, ViewConfig, grasp_in_frame, view_image
 from maskgd.masks import MIN_OBJECT_AREA, distances_to, nearest_to_centre, object_masks, whiten
 from maskgd.models import to_tensor
 from maskgd.models.detector import decode_detections
@@ -36,7 +40,7 @@ from maskgd.models.opening import OpeningCheck, OpeningCheckConfig
 from maskgd.models.segmenter import Segmenter
 from maskgd.models.turns import QuarterTurnEnsemble
 from maskgd.prediction import DetectedObject, Prediction, ScoredGrasp
-from maskgd.segment import predict_masks, reads_without_depth
+from maskgd.segment import framed_again, predict_masks, reads_without_depth
 from maskgd.tracking import PIPELINE_RGB_ONLY, use_store
 from maskgd.training.grasping import GraspLitModule
 from maskgd.training.run import load_trained
@@ -115,8 +119,8 @@ class Pipeline:
     def whole_image(cls, detector: nn.Module, view: ViewConfig, angle_bins: int, turns: int = 1) -> Pipeline:
         """The whole-image detector as a pipeline: the view is its one object, nothing is whitened and no
         depth is read. The evaluation's baseline, and what the evaluate stage registers for cameras
-        without depth (``maskgd-rgb-only``)."""
-        return cls(WholeView(), detector, view, angle_bins, turns=turns)
+        without depth (``maskgd-rgb-only``). Its one object fills the view, which is never framed again."""
+        return cls(WholeView(), detector, replace(view, largest_object=None), angle_bins, turns=turns)
 
     def with_turns(self, turns: int) -> Pipeline:
         """The same models, looking ``turns`` quarter turns (more accurate or faster than as saved)."""
@@ -217,29 +221,27 @@ class Pipeline:
         except ValueError as error:
             raise PipelineError(str(error)) from None
         mask = predict_masks(self.segmenter, [image], [view_depth], colour_only=colour_only)[0]
-        scale = side / self.view.size
+        box = (left, top, side)
         view_masks = object_masks(mask, self.min_object_area)
-        frame_masks = [_to_frame(m, (height, width), (left, top, side)) for m in view_masks]
+        frame_masks = [_to_frame(m, (height, width), box) for m in view_masks]
         if target == "central" and view_masks:
             target = nearest_to_centre(view_masks)  # in the view, whose middle is the crop's
         chosen, note = _choose(target, frame_masks)
-        whitened = [to_tensor(whiten(image, view_masks[i])) for i in chosen]
-        detections = self.detect(whitened) if whitened else []
+        # Each chosen object whitened in its view, or, where it is larger than the training objects,
+        # in a wider view of it (the view's square of the frame beside it).
+        inputs = []
+        for i in chosen:
+            again = framed_again(
+                self.segmenter, rgb, depth, self.view, box, view_masks[i], colour_only, self.min_object_area
+            )
+            inputs.append((image, view_masks[i], box) if again is None else again)
+        detections = self.detect([to_tensor(whiten(view, m)) for view, m, _ in inputs]) if inputs else []
         grasps = {
             i: tuple(
-                ScoredGrasp(
-                    replace(
-                        g.grasp,
-                        x=left + g.grasp.x * scale,
-                        y=top + g.grasp.y * scale,
-                        w=g.grasp.w * scale,
-                        h=g.grasp.h * scale,
-                    ),
-                    g.score,
-                )
+                ScoredGrasp(grasp_in_frame(g.grasp, square, self.view.size), g.score)
                 for g in decode_detections(detection, self.angle_bins)[:top_k]
             )
-            for i, detection in zip(chosen, detections, strict=True)
+            for i, (_, _, square), detection in zip(chosen, inputs, detections, strict=True)
         }
         objects = []
         for index, frame_mask in enumerate(frame_masks):

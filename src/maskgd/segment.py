@@ -8,9 +8,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from maskgd.augment import ViewConfig, centre_in_frame, view_image, wider_framing
 from maskgd.data.images import write_mask, write_rgb
 from maskgd.data.prepared import INDEX, read_index, read_view
-from maskgd.masks import central_object_mask, central_square, mask_iou, table_colour_distance, target_mask, whiten
+from maskgd.masks import (
+    MIN_OBJECT_AREA,
+    central_object_mask,
+    central_square,
+    distances_to,
+    mask_iou,
+    object_masks,
+    table_colour_distance,
+    target_mask,
+    whiten,
+)
 from maskgd.models import to_tensor
 from maskgd.models.segmenter import HEIGHT_INPUTS, TABLE_INPUTS, Segmenter
 from maskgd.table import table_height
@@ -102,6 +113,34 @@ def predict_masks(
         batch = torch.stack([segmenter_input(model, image, depth) for image, depth in pairs])
         masks.extend(model.predict_masks(batch).numpy())
     return masks
+
+
+def framed_again(
+    model: Segmenter,
+    rgb: np.ndarray,
+    depth: np.ndarray | None,
+    config: ViewConfig,
+    box: tuple[int, int, int],
+    view_mask: np.ndarray,
+    colour_only: bool = False,
+    min_area: int = MIN_OBJECT_AREA,
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int]] | None:
+    """A target larger than the training views' objects, seen again at their scale: where
+    :func:`~maskgd.augment.wider_framing` frames the object of ``view_mask`` (in the view of the frame
+    ``rgb`` cut from ``box``) wider, that view, the mask of the object the segmenter finds in it nearest
+    the target's centre, and its square of the frame; None where the view stays (or the new view shows
+    no object)."""
+    framing = wider_framing(box, view_mask, config, rgb.shape[:2])
+    if framing is None:
+        return None
+    image, view_depth, framing = view_image(rgb, depth, config, framing)
+    objects = object_masks(predict_masks(model, [image], [view_depth], colour_only=colour_only)[0], min_area)
+    if not objects:
+        return None
+    centre_x, centre_y = centre_in_frame(view_mask, box, config.size)
+    new_left, new_top, new_side = framing
+    x, y = ((c - start) * config.size / new_side - 0.5 for c, start in ((centre_x, new_left), (centre_y, new_top)))
+    return image, objects[int(np.argmin(distances_to(objects, x, y)))], framing
 
 
 def segment_part(model: Segmenter, part_dir: Path, out_dir: Path, batch_size: int = 16) -> dict:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from maskgd.augment import AugmentConfig, View, ViewConfig, augment, build_augmenter, make_view
+from maskgd.augment import AugmentConfig, View, ViewConfig, augment, build_augmenter, make_view, object_size
 from maskgd.data.images import read_depth, read_mask, read_rgb, write_depth, write_mask, write_rgb
 from maskgd.data.sample import DatasetError, GraspDataset, Sample, SampleEntry
 from maskgd.grasp import Grasp, as_array, from_array
@@ -79,6 +79,15 @@ def read_index(part_dir: Path) -> list[PreparedRecord]:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no prepared part here; run the augment stage first")
     return [PreparedRecord(**record) for record in json.loads(path.read_text())]
+
+
+def object_size_quantile(part_dir: Path, quantile: float) -> float | None:
+    """The ``quantile`` of the objects' sizes (:func:`~maskgd.augment.object_size`) in a prepared part's
+    views, to 2 decimals (None: no view has an object)."""
+    part_dir = Path(part_dir)
+    sizes = [object_size(read_mask(part_dir / "masks" / f"{r.key}.png")) for r in read_index(part_dir)]
+    sizes = [size for size in sizes if size > 0]
+    return round(float(np.quantile(sizes, quantile)), 2) if sizes else None
 
 
 def read_view(part_dir: Path, record: PreparedRecord) -> View:

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from maskgd.augment import grasp_in_frame
 from maskgd.baselines import principal_axis_grasp
 from maskgd.data.cornell import read_cornell
 from maskgd.data.synthetic import read_scene_objects
@@ -59,7 +60,13 @@ class Methods:
         detector = getattr(self, source)
         if detector is None:
             raise ValueError(f"the row {row!r} needs the {source} detector, which these methods were not given")
-        return top1_predictions(detector, part[inputs], self.angle_bins)
+        predictions = top1_predictions(detector, part[inputs], self.angle_bins)
+        # A view whitened in a wider framing (where the part says so) answers in its own pixels.
+        squares = part.get(f"{inputs}_squares", [None] * len(predictions))
+        return [
+            grasp if grasp is None or square is None else grasp_in_frame(grasp, square, image.shape[0])
+            for grasp, square, image in zip(predictions, squares, part[inputs], strict=True)
+        ]
 
     def predict_all(self, part: dict[str, list], rows: Sequence[str] | None = None) -> dict[str, list[Grasp | None]]:
         """Each of ``rows``' top-1 grasps for every view of ``part`` (None: every row ``part`` has the

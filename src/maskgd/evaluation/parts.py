@@ -5,7 +5,10 @@ grasps), ``images``, ``depths``, where the views have true masks ``true_masks`` 
 :func:`maskgd.masks.target_mask`) and ``whitened`` (the views whitened with those). A prepared test
 part adds its ``records``, a set of real frames its ``object_ids``, ``sample_ids`` and the frames it
 ``skipped``; given a height-reading segmenter, ``whitened_without_depth``: the views whitened as they
-would be for a colour camera (GrabCut on the view's middle in the segmenter's place).
+would be for a colour camera (GrabCut on the view's middle in the segmenter's place). In a set of
+real frames a target larger than the training views' objects is whitened in a wider view of its
+frame, as the deployed pipeline sees it, and ``whitened_squares`` (``whitened_without_depth_squares``)
+say which square of the view each whitened view shows (:func:`framed_again_part`).
 """
 
 from __future__ import annotations
@@ -16,14 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from maskgd.augment import View, ViewConfig, make_view
+from maskgd.augment import View, ViewConfig, crop_box, make_view
 from maskgd.data import DatasetError, read_dataset
 from maskgd.data.grouping import group_objects
 from maskgd.data.images import read_mask, read_rgb
 from maskgd.data.prepared import PreparedRecord, read_index, read_view
 from maskgd.masks import mask_iou, target_mask, whiten
 from maskgd.models.segmenter import Segmenter
-from maskgd.segment import predict_masks, reads_height
+from maskgd.segment import framed_again, predict_masks, reads_height
 
 
 def read_part(part_dir: Path) -> tuple[list[PreparedRecord], list[View]]:
@@ -62,12 +65,16 @@ def predicted_part(views: Sequence[View], segmenter: Segmenter) -> dict[str, lis
 
 def without_depth(segmenter: Segmenter, images: Sequence[np.ndarray]) -> dict[str, list]:
     """For a height-reading segmenter, ``whitened_without_depth``: ``images`` whitened as for a colour
-    camera (:func:`maskgd.segment.predict_masks` with ``colour_only``; nothing for a colour-only
-    segmenter, whose ``whitened`` views are these already)."""
+    camera (:func:`maskgd.segment.predict_masks` with ``colour_only``), with the objects it took
+    (``target_masks_without_depth``); nothing for a colour-only segmenter, whose ``whitened`` views are
+    these already."""
     if not reads_height(segmenter):
         return {}
-    masks = predict_masks(segmenter, list(images), colour_only=True)
-    return {"whitened_without_depth": [whiten(i, target_mask(m)) for i, m in zip(images, masks, strict=True)]}
+    targets = [target_mask(m) for m in predict_masks(segmenter, list(images), colour_only=True)]
+    return {
+        "target_masks_without_depth": targets,
+        "whitened_without_depth": [whiten(i, t) for i, t in zip(images, targets, strict=True)],
+    }
 
 
 def load_part(prepared: Path, segmented: Path, part: str, segmenter: Segmenter | None = None) -> dict[str, list]:
@@ -148,15 +155,46 @@ def load_real_frames(frames: RealFrameSet, view: ViewConfig, segmenter: Segmente
             continue
         samples.append(sample)
         views.append(make_view(sample.rgb, sample.depth, sample.mask, sample.grasps, framing))
-    return (
-        predicted_part(views, segmenter)
-        | without_depth(segmenter, [v.image for v in views])
-        | {
-            "object_ids": [s.object_id for s in samples],
-            "sample_ids": [s.sample_id for s in samples],
-            "skipped": list(dataset.skipped),
-        }
-    )
+    part = predicted_part(views, segmenter) | without_depth(segmenter, [v.image for v in views])
+    for inputs, targets, colour_only in (
+        ("whitened", "target_masks", False),
+        ("whitened_without_depth", "target_masks_without_depth", True),
+    ):
+        if inputs in part:
+            part |= framed_again_part(segmenter, samples, framing, part[targets], part[inputs], inputs, colour_only)
+    return part | {
+        "object_ids": [s.object_id for s in samples],
+        "sample_ids": [s.sample_id for s in samples],
+        "skipped": list(dataset.skipped),
+    }
+
+
+def framed_again_part(
+    segmenter: Segmenter,
+    samples: Sequence,
+    framing: ViewConfig,
+    targets: Sequence[np.ndarray],
+    whitened: Sequence[np.ndarray],
+    inputs: str,
+    colour_only: bool = False,
+) -> dict[str, list]:
+    """``inputs`` (views whitened with ``targets``, each the view of a sample's frame as ``framing``
+    cuts it) as the deployed pipeline whitens them: a target larger than the training views' objects
+    in a wider view of its frame (:func:`maskgd.segment.framed_again`), with ``<inputs>_squares``, the
+    square of the view (in its pixels) each whitened view shows (None: the view itself)."""
+    views, squares = [], []
+    for sample, target, view in zip(samples, targets, whitened, strict=True):
+        box = crop_box(sample.rgb.shape[:2], framing.crop)
+        again = framed_again(segmenter, sample.rgb, sample.depth, framing, box, target, colour_only)
+        if again is None:
+            views.append(view)
+            squares.append(None)
+            continue
+        image, mask, (left, top, side) = again
+        scale = framing.size / box[2]
+        views.append(whiten(image, mask))
+        squares.append(((left - box[0]) * scale, (top - box[1]) * scale, side * scale))
+    return {inputs: views, f"{inputs}_squares": squares}
 
 
 def view_ious(part: dict[str, list]) -> list[float]:
