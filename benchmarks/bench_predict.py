@@ -7,8 +7,9 @@ the latency of one HTTP request to the served `maskgd` model.
     python benchmarks/bench_predict.py --root CLONE          # the registry of another checkout
 
 Each frame goes in whole (640x480 here, 1024x1024 for Jacquard), as a camera image would; the target
-is the largest object, and its top-1 grasp is scored against the frame's labels with the project's
-metric. ``--split`` keeps only the test images of a split (the ones its models never trained on).
+is the object nearest the view's middle (``central``, as the evaluate stage scores it), and its top-1
+grasp is scored against the frame's labels with the project's metric. ``--split`` keeps only the test
+images of a split (the ones its models never trained on).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def serve_latency(rgb: np.ndarray, depth: np.ndarray | None, requests: int, root
          "local", "--host", "127.0.0.1", "--port", str(port)],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
-    row = {"image": encode_image(rgb), "target": "largest"}
+    row = {"image": encode_image(rgb), "target": "central"}
     if depth is not None:
         row["depth"] = encode_depth(depth)
     body = json.dumps({"dataframe_records": [row]}).encode()
@@ -107,7 +108,7 @@ def main() -> None:
                 pipeline.predict(sample.rgb, sample.depth)  # warm-up
                 first, first_depth = sample.rgb, sample.depth
             start = time.perf_counter()
-            best = pipeline.predict(sample.rgb, sample.depth, target="largest").best
+            best = pipeline.predict(sample.rgb, sample.depth, target="central").best
             seconds.append(time.perf_counter() - start)
             successes.append(best is not None and rectangle_match(best.grasp, sample.grasps))
     results = {
