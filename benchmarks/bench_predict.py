@@ -58,6 +58,8 @@ def serve_latency(rgb: np.ndarray, depth: np.ndarray | None, requests: int, root
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     env = os.environ | {"MLFLOW_TRACKING_URI": tracking_uri(root), "MLFLOW_DISABLE_TELEMETRY": "true"}
+    # MLflow starts `uvicorn` by name: the environment's own, where the venv is not activated.
+    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
     server = subprocess.Popen(
         [sys.executable, "-m", "mlflow", "models", "serve", "-m", "models:/maskgd@champion", "--env-manager",
          "local", "--host", "127.0.0.1", "--port", str(port)],
