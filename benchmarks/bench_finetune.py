@@ -90,13 +90,17 @@ def held_out(project: Path, settings: dict, test_ids: list[str], scratch: Path, 
     dataset = read_dataset(project / source["path"], source["format"])
     if source.get("objects"):
         dataset = group_objects(dataset, project / source["objects"])
-    # The held-out frames as a grouping file's test role: the other frames are left out.
+    # The held-out frames as a grouping file's test role: the other frames are left out. A role is an
+    # object's, so where a split holds out frames and not objects (image-wise), an object's other frames
+    # stand as an object of their own.
     held_out = set(test_ids)
     grouping = scratch / "held_out_frames.csv"
     grouping.write_text(
         "image_id,object,role\n"
         + "".join(
-            f"{e.sample_id},{e.object_id},{'test' if e.sample_id in held_out else 'validation'}\n"
+            f"{e.sample_id},{e.object_id},test\n"
+            if e.sample_id in held_out
+            else f"{e.sample_id},{e.object_id}:not-held-out,validation\n"
             for e in dataset.entries
         )
     )
