@@ -206,8 +206,9 @@ def wider_framing(
     return new_left, new_top, wider
 
 
-def grasp_in_frame(grasp: Grasp, box: tuple[int, int, int], size: int) -> Grasp:
-    """A grasp found in a view of ``size`` pixels, in the pixels of the frame it was cut from at ``box``."""
+def grasp_in_frame(grasp: Grasp, box: tuple[float, float, float], size: int) -> Grasp:
+    """A grasp found in a view of ``size`` pixels, in the pixels of the frame it was cut from at ``box``
+    (a crop's whole pixels, or a wider view's square in a first view's pixels, fractional)."""
     left, top, side = box
     scale = side / size
     return replace(grasp, x=left + grasp.x * scale, y=top + grasp.y * scale, w=grasp.w * scale, h=grasp.h * scale)
